@@ -1,0 +1,270 @@
+"""Eq. 30-normalised mode shapes of the link, evaluated without cancellation, and their integrals.
+
+A mode Phi_j(X) solves Phi'''' = alpha_j^4 Phi on [0, 1] with the seed's boundary conditions
+(eqs. 13-16). Evaluating eq. 23 literally mixes cosh(alpha X) ~ e^alpha / 2 with O(1) results and
+loses every digit past mode ~12. Instead each mode is written in a basis that stays bounded:
+
+* alpha >= 1: {cos aX, sin aX, e^{-aX}, e^{-a(1-X)}} (all bounded by 1 on [0, 1]);
+* alpha < 1: the Krylov-Duncan functions S, T, U, V of z = aX (z^r/r! + z^(r+4)/(r+4)! + ...),
+  summed as series, which do not cancel at small alpha where the bounded basis degenerates.
+
+The four coefficients span the null space of the 4x4 boundary matrix (eqs. 13-16 with each row
+scaled to unit size), found by SVD. Normalisation is eq. 30 with P = 1 (the printed eq. 31 has a
+typo in its mu term):
+
+    <Phi_j, Phi_k> = int_0^1 Phi_j Phi_k dX + Lambda Phi_j(1) Phi_k(1) + Gamma Phi_j'(1) Phi_k'(1)
+                     + mu [Phi_j'(1) Phi_k(1) + Phi_j(1) Phi_k'(1)] = delta_jk,
+
+which makes every mode's modal mass the link mass rho*l in SI units. Sign convention: each mode has
+Phi'(0) + Phi''(0) > 0, i.e. positive spring deflection for 0 < K < inf, positive base curvature for a
+clamped base (K = inf) and positive base slope for a pinned one (K = 0). The rigid mode of a pinned
+base (K = 0, alpha = 0) is Phi = X / sqrt(1/3 + Lambda + Gamma + 2 mu).
+
+Integrals use Gauss-Legendre quadrature with enough nodes for the highest mode kept (its error is
+below 1e-14 for the products of two modes, checked in the tests against an independent reference).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from ..errors import ParameterError
+from .roots import check_groups, wave_numbers
+
+__all__ = ["ModeShapes", "mode_shapes", "quadrature"]
+
+_SMALL = 1.0
+
+
+def _krylov(r: int, z: np.ndarray) -> np.ndarray:
+    """Krylov function of order r (S, T, U, V for r = 0..3): sum_k z^(4k+r) / (4k+r)!, |z| <= 1."""
+    term = z**r / math.factorial(r)
+    total = term.copy()
+    z4 = z**4
+    for k in range(1, 8):
+        n = 4 * k + r
+        term = term * z4 / ((n - 3) * (n - 2) * (n - 1) * n)
+        total += term
+    return total
+
+
+def _basis(alpha: np.ndarray, X: np.ndarray, d: int) -> np.ndarray:
+    """Scaled d-th derivatives (divided by alpha^d) of each mode's four basis functions.
+
+    Returns an array of shape (n_modes, 4, len(X)).
+    """
+    a = alpha[:, None]
+    x = X[None, :]
+    out = np.empty((alpha.size, 4, X.size))
+    big = alpha >= _SMALL
+    if np.any(big):
+        z = (a * x)[big]
+        ab = a[big]
+        cz, sz = np.cos(z), np.sin(z)
+        cos_d = (cz, -sz, -cz, sz)[d]
+        sin_d = (sz, cz, -sz, -cz)[d]
+        out[big, 0] = cos_d
+        out[big, 1] = sin_d
+        out[big, 2] = (-1.0) ** d * np.exp(-z)
+        out[big, 3] = np.exp(-ab * (1.0 - x))
+    small = ~big
+    if np.any(small):
+        z = (a * x)[small]
+        # d/dz S = V, T = S, U = T, V = U: derivative d of order r is order (r - d) mod 4.
+        for col, r in enumerate((0, 1, 2, 3)):
+            out[small, col] = _krylov((r - d) % 4, z)
+    return out
+
+
+@dataclass(frozen=True, eq=False)
+class ModeShapes:
+    """Eq. 30-normalised modes of one link (see module docstring for basis and sign convention).
+
+    Attributes
+    ----------
+    K, Lambda, Gamma, mu : float
+        Dimensionless groups (eqs. 9-12).
+    alpha : numpy.ndarray, shape (n_modes,)
+        Wave numbers (eq. 21), ascending; the natural frequencies are alpha^2 / tau rad/s (eq. 3).
+    mass_matrix : numpy.ndarray, shape (n_modes, n_modes)
+        Eq. 30 inner products <Phi_j, Phi_k> (the identity to rounding).
+    stiffness_matrix : numpy.ndarray, shape (n_modes, n_modes)
+        int Phi_j'' Phi_k'' dX + K Phi_j'(0) Phi_k'(0) (diag(alpha^4) to rounding).
+    int_phi : numpy.ndarray, shape (n_modes,)
+        int_0^1 Phi_j dX.
+    int_x_phi : numpy.ndarray, shape (n_modes,)
+        int_0^1 X Phi_j dX.
+    int_phi_phi : numpy.ndarray, shape (n_modes, n_modes)
+        int_0^1 Phi_j Phi_k dX (without the tip-body terms).
+    phi_tip, dphi_tip : numpy.ndarray, shape (n_modes,)
+        Phi_j(1) and Phi_j'(1).
+    dphi_base, ddphi_base : numpy.ndarray, shape (n_modes,)
+        Phi_j'(0) (spring deflection per unit modal coordinate) and Phi_j''(0) (base curvature).
+    """
+
+    K: float
+    Lambda: float
+    Gamma: float
+    mu: float
+    alpha: np.ndarray
+    _coef: np.ndarray = field(repr=False)
+    mass_matrix: np.ndarray = field(init=False, repr=False)
+    stiffness_matrix: np.ndarray = field(init=False, repr=False)
+    int_phi: np.ndarray = field(init=False, repr=False)
+    int_x_phi: np.ndarray = field(init=False, repr=False)
+    int_phi_phi: np.ndarray = field(init=False, repr=False)
+    phi_tip: np.ndarray = field(init=False, repr=False)
+    dphi_tip: np.ndarray = field(init=False, repr=False)
+    dphi_base: np.ndarray = field(init=False, repr=False)
+    ddphi_base: np.ndarray = field(init=False, repr=False)
+
+    def __post_init__(self) -> None:
+        X, w = self.quadrature()
+        phi = self.evaluate(X)
+        dd = self.evaluate(X, derivative=2)
+        ends = np.array([0.0, 1.0])
+        d1 = self.evaluate(ends, derivative=1)
+        d0 = self.evaluate(ends)
+        tip, dtip = d0[:, 1], d1[:, 1]
+        dbase = d1[:, 0]
+        ddbase = self.evaluate(np.array([0.0]), derivative=2)[:, 0]
+        ipp = (phi * w) @ phi.T
+        L, G, m = self.Lambda, self.Gamma, self.mu
+        mass = ipp + L * np.outer(tip, tip) + G * np.outer(dtip, dtip) + m * (np.outer(dtip, tip) + np.outer(tip, dtip))
+        if math.isinf(self.K):
+            spring = np.zeros((self.n_modes, self.n_modes))
+        else:
+            spring = self.K * np.outer(dbase, dbase)
+        stiff = (dd * w) @ dd.T + spring
+        values = dict(
+            mass_matrix=mass, stiffness_matrix=stiff, int_phi=phi @ w, int_x_phi=phi @ (w * X),
+            int_phi_phi=ipp, phi_tip=tip, dphi_tip=dtip, dphi_base=dbase, ddphi_base=ddbase,
+        )
+        for name, v in values.items():
+            v.setflags(write=False)
+            object.__setattr__(self, name, v)
+
+    @property
+    def n_modes(self) -> int:
+        """Number of modes."""
+        return self.alpha.size
+
+    def quadrature(self, n_nodes: int | None = None):
+        """Gauss-Legendre nodes X and weights w on [0, 1], enough for products of two modes."""
+        return quadrature(float(np.max(self.alpha)), n_nodes)
+
+    def evaluate(self, X, derivative: int = 0) -> np.ndarray:
+        """Derivative ``derivative`` (0..3) of every mode at points X in [0, 1].
+
+        Parameters
+        ----------
+        X : array_like, shape (n_points,)
+            Dimensionless abscissae x / l.
+        derivative : int
+            d in 0..3: d^d Phi_j / dX^d.
+
+        Returns
+        -------
+        numpy.ndarray, shape (n_modes, n_points)
+        """
+        if derivative not in (0, 1, 2, 3):
+            raise ParameterError(f"derivative must be 0, 1, 2 or 3, got {derivative!r}")
+        X = np.atleast_1d(np.asarray(X, dtype=float))
+        if X.ndim != 1 or np.any(~np.isfinite(X)) or np.any(X < 0) or np.any(X > 1):
+            raise ParameterError(f"X must be a 1-D array of points in [0, 1], got {X!r}")
+        vals = np.einsum("mi,mix->mx", self._coef, _basis(self.alpha, X, derivative))
+        return vals * (self.alpha[:, None] ** derivative if derivative else 1.0) + self._rigid(X, derivative)
+
+    def _rigid(self, X, d):
+        out = np.zeros((self.n_modes, X.size))
+        if self.K == 0.0:
+            c = 1.0 / math.sqrt(1.0 / 3.0 + self.Lambda + self.Gamma + 2.0 * self.mu)
+            out[0] = c * X if d == 0 else (c if d == 1 else 0.0)
+        return out
+
+
+def quadrature(alpha_max: float, n_nodes: int | None = None):
+    """Gauss-Legendre nodes X and weights w on [0, 1] for products of modes up to ``alpha_max``.
+
+    The default ``64 + 1.2 alpha_max`` nodes resolve both the oscillation (wave number up to
+    2 alpha_max in a product) and the boundary layers e^{-aX} of the highest mode.
+    """
+    if n_nodes is None:
+        n_nodes = 64 + int(math.ceil(1.2 * alpha_max))
+    x, w = np.polynomial.legendre.leggauss(n_nodes)
+    return 0.5 * (x + 1.0), 0.5 * w
+
+
+def _boundary_matrix(alpha, K, L, G, m) -> np.ndarray:
+    """Scaled 4x4 boundary matrices (eqs. 13-16) of each alpha in the modes' basis, (n, 4, 4)."""
+    b0 = [_basis(alpha, np.array([0.0]), d)[..., 0] for d in range(3)]
+    b1 = [_basis(alpha, np.array([1.0]), d)[..., 0] for d in range(4)]
+    a = alpha[:, None]
+    B = np.empty((alpha.size, 4, 4))
+    B[:, 0] = b0[0]
+    if math.isinf(K):
+        B[:, 1] = b0[1]
+    else:
+        B[:, 1] = (a * b0[2] - K * b0[1]) / (a + K)
+    B[:, 2] = (b1[2] - a**3 * G * b1[1] - a**2 * m * b1[0]) / (1.0 + a**3 * G + a**2 * m)
+    B[:, 3] = (b1[3] + a * L * b1[0] + a**2 * m * b1[1]) / (1.0 + a * L + a**2 * m)
+    return B
+
+
+def mode_shapes(K, Lambda=0.0, Gamma=0.0, mu=0.0, *, n_modes: int,
+                allow_inadmissible: bool = False) -> ModeShapes:
+    """The first ``n_modes`` eq. 30-normalised mode shapes of a link.
+
+    Parameters
+    ----------
+    K, Lambda, Gamma, mu : float
+        Scalar dimensionless groups (eqs. 9-12); ``K = numpy.inf`` for a clamped base.
+    n_modes : int
+        Number of modes, >= 1.
+    allow_inadmissible : bool
+        As in :func:`~flexctrl.modal.roots.wave_numbers` (a non-physical tip body; the eq. 30
+        "norm" may then be indefinite and normalisation fails for such a mode).
+
+    Returns
+    -------
+    ModeShapes
+        With ``.alpha``, ``.evaluate(X, derivative)``, the mass and stiffness inner-product
+        matrices and the modal integrals.
+    """
+    K, L, G, m, _ = check_groups(K, Lambda, Gamma, mu, allow_inadmissible=allow_inadmissible)
+    if K.ndim != 0:
+        raise ParameterError(
+            f"mode_shapes takes scalar groups, got arrays of shape {K.shape}; loop over parameter sets"
+        )
+    K, L, G, m = float(K), float(L), float(G), float(m)
+    alpha = np.asarray(wave_numbers(K, L, G, m, n_modes=n_modes, allow_inadmissible=allow_inadmissible))
+    coef = np.zeros((alpha.size, 4))
+    flex = alpha > 0
+    if np.any(flex):
+        B = _boundary_matrix(alpha[flex], K, L, G, m)
+        _, _, vh = np.linalg.svd(B)
+        coef[flex] = vh[:, -1, :]
+    # Normalise (eq. 30) and fix the sign, using the unnormalised shapes.
+    X, w = quadrature(float(np.max(alpha)))
+    phi = np.einsum("mi,mix->mx", coef, _basis(alpha, X, 0))
+    ends = np.array([0.0, 1.0])
+    v0 = np.einsum("mi,mix->mx", coef, _basis(alpha, ends, 0))
+    v1 = np.einsum("mi,mix->mx", coef, _basis(alpha, ends, 1)) * alpha[:, None]
+    v2 = np.einsum("mi,mix->mx", coef, _basis(alpha, ends[:1], 2))[:, 0] * alpha**2
+    v3 = np.einsum("mi,mix->mx", coef, _basis(alpha, ends[:1], 3))[:, 0] * alpha**3
+    norm2 = (phi**2) @ w + L * v0[:, 1] ** 2 + G * v1[:, 1] ** 2 + 2 * m * v0[:, 1] * v1[:, 1]
+    if np.any(norm2[flex] <= 0):
+        raise ParameterError(
+            f"the eq. 30 norm of a mode is not positive for Lambda={L}, Gamma={G}, mu={m}: the tip "
+            "body is inadmissible and its modes cannot be normalised"
+        )
+    scale = np.ones_like(alpha)
+    scale[flex] = 1.0 / np.sqrt(norm2[flex])
+    key = v1[:, 0] + v2
+    tiny = np.abs(key) <= 1e-10 * (np.abs(v1[:, 0]) + np.abs(v2) + np.abs(v3))
+    key = np.where(tiny, v3, key)
+    scale = np.where(key < 0, -scale, scale)
+    return ModeShapes(K=K, Lambda=L, Gamma=G, mu=m, alpha=alpha, _coef=coef * scale[:, None])
