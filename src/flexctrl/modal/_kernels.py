@@ -47,18 +47,25 @@ def terms(a):
 
 
 @numba.njit(**_JIT)
-def char(a, K, L, G, m):
-    """Eq. 25 divided by cosh(a) (1 + K); B/cosh(a) for K = inf (eq. 32)."""
-    s, c, t, sech, P, Cm = terms(a)
+def _ab(a, L, G, m, s, c, t, sech, P, Cm):
+    """A / cosh a and B / cosh a of eq. 25 (det F / -2 = -a A + K B), from :func:`terms`."""
     Q = s + c * t
     R = s * t
     Cp = sech + c
     d = G * L - m * m
     a2 = a * a
+    A = P * (1.0 - d * a2 * a2) + 2.0 * L * a * R + 2.0 * G * a2 * a * c + 2.0 * m * a2 * Q
     B = Cp - L * a * P - G * a2 * a * Q + d * a2 * a2 * Cm - 2.0 * m * a2 * R
+    return A, B
+
+
+@numba.njit(**_JIT)
+def char(a, K, L, G, m):
+    """Eq. 25 divided by cosh(a) (1 + K); B/cosh(a) for K = inf (eq. 32)."""
+    s, c, t, sech, P, Cm = terms(a)
+    A, B = _ab(a, L, G, m, s, c, t, sech, P, Cm)
     if math.isinf(K):
         return B
-    A = P * (1.0 - d * a2 * a2) + 2.0 * L * a * R + 2.0 * G * a2 * a * c + 2.0 * m * a2 * Q
     w = 1.0 / (1.0 + K)
     return -a * A * w + B * (K * w)
 
@@ -67,31 +74,38 @@ def char(a, K, L, G, m):
 def count(a, K, L, G, m):
     """Wittrick-Williams count: number of wave numbers strictly below a > 0.
 
-    The inertia of the dynamic stiffness D is read off den * D (entire; den = (1 - cos cosh)/cosh),
-    flipped where den < 0, so that no minor cancels near D's clamped-clamped poles.
+    The structure's dynamic stiffness D (DOFs theta_0, w_1, theta_1; theta_0 dropped for K = inf)
+    has poles at the member's clamped-clamped wave numbers; den * D is entire, with
+    den = (1 - cos a cosh a) / cosh a. Its leading principal minors have closed forms without
+    cancellation (formed numerically they cancel to noise near every pole, where the structure's
+    own roots also crowd at high alpha):
+
+        m1 = a P + K den
+        m2 = den (2 a^4 cos a + K a^3 Q - Lambda a^5 P - Lambda K a^4 den)
+        m3 = a^4 den^2 (-a A + K B)                        (eq. 25 / cosh a)
+
+    and for K = inf, m1 = a^3 Q - Lambda a^4 den, m2 = a^4 den B (P, Q, A, B divided by cosh a).
+    Negative eigenvalues of den * D are the sign changes along (1, m1, m2, m3); a minor that is
+    exactly zero counts as positive (for a symmetric matrix its neighbours then have opposite
+    signs, and either choice gives the same count). s{D} is that count, or n_dof minus it where
+    den < 0, and N = J0 + s{D} with J0 the clamped-clamped count.
     """
     s, c, t, sech, P, den = terms(a)
-    a2 = a * a
-    a4 = a2 * a2
-    h11 = a2 * a * (s + c * t)
-    h12 = a2 * s * t
-    h14 = a2 * (1.0 - c * sech)
-    h22 = a * P
-    h24 = a * (t - s * sech)
-    m11 = h11 - a4 * L * den
-    m12 = -h12 - a4 * m * den
-    m22 = h22 - a4 * G * den
-    det2 = m11 * m22 - m12 * m12
+    A, B = _ab(a, L, G, m, s, c, t, sech, P, den)
+    a3 = a * a * a
+    a4 = a3 * a
+    dsign = den >= 0.0
     if math.isinf(K):
-        neg = (1 if m11 < 0 else 0) + (1 if m11 * det2 < 0 else 0)
+        s0 = (a3 * (s + c * t) - a4 * L * den) >= 0.0
+        s1 = dsign == (B >= 0.0)
+        neg = (0 if s0 else 1) + (1 if s1 != s0 else 0)
         ndof = 2
     else:
-        m00 = h22 + K * den
-        m01 = -h14
-        m02 = h24
-        mm2 = m00 * m11 - m01 * m01
-        det3 = m00 * det2 - m01 * (m01 * m22 - m12 * m02) + m02 * (m01 * m12 - m11 * m02)
-        neg = (1 if m00 < 0 else 0) + (1 if m00 * mm2 < 0 else 0) + (1 if mm2 * det3 < 0 else 0)
+        s0 = (a * P + K * den) >= 0.0
+        x = 2.0 * a4 * c + K * a3 * (s + c * t) - L * a4 * a * P - L * K * a4 * den
+        s1 = dsign == (x >= 0.0)
+        s2 = (-a * A + K * B) >= 0.0
+        neg = (0 if s0 else 1) + (1 if s1 != s0 else 0) + (1 if s2 != s1 else 0)
         ndof = 3
     if den < 0:
         neg = ndof - neg
@@ -100,23 +114,6 @@ def count(a, K, L, G, m):
     par = 1.0 if i % 2 == 0 else -1.0
     j0 = i - int(round((1.0 - par * sg) / 2.0))
     return j0 + neg
-
-
-@numba.njit(**_JIT)
-def split_point(lo, hi):
-    """A point inside (lo, hi) near its middle where the count is well conditioned.
-
-    Within ~1e-5 of a clamped-clamped wave number the 3x3 minor of den * D is O(den^2) and its
-    sign is lost to rounding once den^2 < eps; such points are moved off the pole (bisection only
-    needs some interior point).
-    """
-    for f in (0.5, 0.4, 0.6, 0.3, 0.7):
-        x = lo + f * (hi - lo)
-        c = math.cos(x)
-        e1 = math.exp(-x)
-        if abs(2.0 * e1 / (1.0 + e1 * e1) - c) > 1e-5:
-            return x
-    return lo + 0.5 * (hi - lo)
 
 
 @numba.njit(**_JIT)
@@ -207,7 +204,7 @@ def solve_one(K, L, G, m, n, out, brackets):
         for _ in range(2000):
             if n_lo == j - 1 and n_hi == j:
                 break
-            mid = split_point(a_lo, a_hi)
+            mid = 0.5 * (a_lo + a_hi)
             if mid <= a_lo or mid >= a_hi:
                 break
             nm = count(mid, K, L, G, m)

@@ -4,12 +4,13 @@ A mode Phi_j(X) solves Phi'''' = alpha_j^4 Phi on [0, 1] with the seed's boundar
 (eqs. 13-16). Evaluating eq. 23 literally mixes cosh(alpha X) ~ e^alpha / 2 with O(1) results and
 loses every digit past mode ~12. Instead each mode is written in a basis that stays bounded:
 
-* alpha >= 1: {cos aX, sin aX, e^{-aX}, e^{-a(1-X)}} (all bounded by 1 on [0, 1]);
-* alpha < 1: the Krylov-Duncan functions S, T, U, V of z = aX (z^r/r! + z^(r+4)/(r+4)! + ...),
+* alpha >= 1: combinations of {cos aX, sin aX, e^{-aX}, e^{-a(1-X)}} (all bounded by 1 on [0, 1]);
+* alpha < 1: the Krylov-Duncan functions T, U, V of z = aX (z^r/r! + z^(r+4)/(r+4)! + ...),
   summed as series, which do not cancel at small alpha where the bounded basis degenerates.
 
-The four coefficients span the null space of the 4x4 boundary matrix (eqs. 13-16 with each row
-scaled to unit size), found by SVD. Normalisation is eq. 30 with P = 1 (the printed eq. 31 has a
+The base conditions (eqs. 13-14) are built into the basis (see :func:`_basis`), so each mode is a
+combination of two functions; its two coefficients span the null space of the 2x2 tip matrix
+(eqs. 15-16 with each row scaled to unit size), found by SVD. Normalisation is eq. 30 with P = 1 (the printed eq. 31 has a
 typo in its mu term):
 
     <Phi_j, Phi_k> = int_0^1 Phi_j Phi_k dX + Lambda Phi_j(1) Phi_k(1) + Gamma Phi_j'(1) Phi_k'(1)
@@ -51,32 +52,53 @@ def _krylov(r: int, z: np.ndarray) -> np.ndarray:
     return total
 
 
-def _basis(alpha: np.ndarray, X: np.ndarray, d: int) -> np.ndarray:
-    """Scaled d-th derivatives (divided by alpha^d) of each mode's four basis functions.
+def _base_functions(alpha: np.ndarray, X: np.ndarray, d: int):
+    """Scaled d-th derivatives (divided by alpha^d) of three solutions of Phi^(4) = a^4 Phi.
 
-    Returns an array of shape (n_modes, 4, len(X)).
+    Each has Phi(0) = 0; at X = 0 their (Phi'/a, Phi''/a^2) are (1, 0), (0, 1) and (0, 0):
+
+    * alpha >= 1: g_a = sin aX, g_b = (e^{-aX} + sin aX - cos aX) / 2,
+      g_c = e^{-a(1-X)} - e^{-a} (2 sin aX + e^{-aX}), all bounded on [0, 1];
+    * alpha < 1: the Krylov functions T, U, V of z = aX (sums of z^(4k+r)/(4k+r)!, r = 1, 2, 3).
+
+    Returns three arrays of shape (n_modes, len(X)).
     """
     a = alpha[:, None]
-    x = X[None, :]
-    out = np.empty((alpha.size, 4, X.size))
-    big = alpha >= _SMALL
-    if np.any(big):
-        z = (a * x)[big]
-        ab = a[big]
-        cz, sz = np.cos(z), np.sin(z)
-        cos_d = (cz, -sz, -cz, sz)[d]
-        sin_d = (sz, cz, -sz, -cz)[d]
-        out[big, 0] = cos_d
-        out[big, 1] = sin_d
-        out[big, 2] = (-1.0) ** d * np.exp(-z)
-        out[big, 3] = np.exp(-ab * (1.0 - x))
-    small = ~big
-    if np.any(small):
-        z = (a * x)[small]
-        # d/dz S = V, T = S, U = T, V = U: derivative d of order r is order (r - d) mod 4.
-        for col, r in enumerate((0, 1, 2, 3)):
-            out[small, col] = _krylov((r - d) % 4, z)
-    return out
+    z = a * X[None, :]
+    big = np.broadcast_to(alpha[:, None] >= _SMALL, z.shape)
+    zb = np.where(big, z, 0.0)
+    cz, sz = np.cos(zb), np.sin(zb)
+    cos_d = (cz, -sz, -cz, sz)[d]
+    sin_d = (sz, cz, -sz, -cz)[d]
+    em = (-1.0) ** d * np.exp(-zb)
+    ep = np.exp(-a * (1.0 - X[None, :]))
+    ea = np.exp(-a)
+    ga = sin_d
+    gb = 0.5 * (em + sin_d - cos_d)
+    gc = ep - ea * (2.0 * sin_d + em)
+    zs = np.where(big, 0.0, z)
+    # d/dz of Krylov order r is order r - 1 (mod 4)
+    ta, tb, tc = (_krylov((r - d) % 4, zs) for r in (1, 2, 3))
+    return np.where(big, ga, ta), np.where(big, gb, tb), np.where(big, gc, tc)
+
+
+def _basis(alpha: np.ndarray, K: float, X: np.ndarray, d: int) -> np.ndarray:
+    """Scaled derivatives of each mode's two basis functions, (n_modes, 2, len(X)).
+
+    F1 = (a g_a + K g_b) / (a + K) satisfies the base conditions (eqs. 13-14) exactly
+    (F1 = g_b for K = inf); F2 = g_c has zero value, slope and curvature at the base. Building
+    eq. 14 into the basis, rather than imposing it as a row, keeps Phi''(0) = K Phi'(0) to
+    rounding even when Phi'(0) ~ 1/K is tiny.
+    """
+    ga, gb, gc = _base_functions(alpha, X, d)
+    a = alpha[:, None]
+    if math.isinf(K):
+        f1 = gb
+    elif K == 0.0:
+        f1 = ga  # also at the rigid mode's a = 0, whose shape is added separately
+    else:
+        f1 = (a * ga + K * gb) / (a + K)
+    return np.stack([f1, gc], axis=1)
 
 
 @dataclass(frozen=True, eq=False)
@@ -175,7 +197,7 @@ class ModeShapes:
         X = np.atleast_1d(np.asarray(X, dtype=float))
         if X.ndim != 1 or np.any(~np.isfinite(X)) or np.any(X < 0) or np.any(X > 1):
             raise ParameterError(f"X must be a 1-D array of points in [0, 1], got {X!r}")
-        vals = np.einsum("mi,mix->mx", self._coef, _basis(self.alpha, X, derivative))
+        vals = np.einsum("mi,mix->mx", self._coef, _basis(self.alpha, self.K, X, derivative))
         return vals * (self.alpha[:, None] ** derivative if derivative else 1.0) + self._rigid(X, derivative)
 
     def _rigid(self, X, d):
@@ -198,19 +220,13 @@ def quadrature(alpha_max: float, n_nodes: int | None = None):
     return 0.5 * (x + 1.0), 0.5 * w
 
 
-def _boundary_matrix(alpha, K, L, G, m) -> np.ndarray:
-    """Scaled 4x4 boundary matrices (eqs. 13-16) of each alpha in the modes' basis, (n, 4, 4)."""
-    b0 = [_basis(alpha, np.array([0.0]), d)[..., 0] for d in range(3)]
-    b1 = [_basis(alpha, np.array([1.0]), d)[..., 0] for d in range(4)]
+def _tip_matrix(alpha, K, L, G, m) -> np.ndarray:
+    """Scaled 2x2 tip-condition matrices (eqs. 15-16) of each alpha in the modes' basis, (n, 2, 2)."""
+    b1 = [_basis(alpha, K, np.array([1.0]), d)[..., 0] for d in range(4)]
     a = alpha[:, None]
-    B = np.empty((alpha.size, 4, 4))
-    B[:, 0] = b0[0]
-    if math.isinf(K):
-        B[:, 1] = b0[1]
-    else:
-        B[:, 1] = (a * b0[2] - K * b0[1]) / (a + K)
-    B[:, 2] = (b1[2] - a**3 * G * b1[1] - a**2 * m * b1[0]) / (1.0 + a**3 * G + a**2 * m)
-    B[:, 3] = (b1[3] + a * L * b1[0] + a**2 * m * b1[1]) / (1.0 + a * L + a**2 * m)
+    B = np.empty((alpha.size, 2, 2))
+    B[:, 0] = (b1[2] - a**3 * G * b1[1] - a**2 * m * b1[0]) / (1.0 + a**3 * G + a**2 * m)
+    B[:, 1] = (b1[3] + a * L * b1[0] + a**2 * m * b1[1]) / (1.0 + a * L + a**2 * m)
     return B
 
 
@@ -241,20 +257,19 @@ def mode_shapes(K, Lambda=0.0, Gamma=0.0, mu=0.0, *, n_modes: int,
         )
     K, L, G, m = float(K), float(L), float(G), float(m)
     alpha = np.asarray(wave_numbers(K, L, G, m, n_modes=n_modes, allow_inadmissible=allow_inadmissible))
-    coef = np.zeros((alpha.size, 4))
+    coef = np.zeros((alpha.size, 2))
     flex = alpha > 0
     if np.any(flex):
-        B = _boundary_matrix(alpha[flex], K, L, G, m)
-        _, _, vh = np.linalg.svd(B)
+        _, _, vh = np.linalg.svd(_tip_matrix(alpha[flex], K, L, G, m))
         coef[flex] = vh[:, -1, :]
     # Normalise (eq. 30) and fix the sign, using the unnormalised shapes.
     X, w = quadrature(float(np.max(alpha)))
-    phi = np.einsum("mi,mix->mx", coef, _basis(alpha, X, 0))
+    phi = np.einsum("mi,mix->mx", coef, _basis(alpha, K, X, 0))
     ends = np.array([0.0, 1.0])
-    v0 = np.einsum("mi,mix->mx", coef, _basis(alpha, ends, 0))
-    v1 = np.einsum("mi,mix->mx", coef, _basis(alpha, ends, 1)) * alpha[:, None]
-    v2 = np.einsum("mi,mix->mx", coef, _basis(alpha, ends[:1], 2))[:, 0] * alpha**2
-    v3 = np.einsum("mi,mix->mx", coef, _basis(alpha, ends[:1], 3))[:, 0] * alpha**3
+    v0 = np.einsum("mi,mix->mx", coef, _basis(alpha, K, ends, 0))
+    v1 = np.einsum("mi,mix->mx", coef, _basis(alpha, K, ends, 1)) * alpha[:, None]
+    v2 = np.einsum("mi,mix->mx", coef, _basis(alpha, K, ends[:1], 2))[:, 0] * alpha**2
+    v3 = np.einsum("mi,mix->mx", coef, _basis(alpha, K, ends[:1], 3))[:, 0] * alpha**3
     norm2 = (phi**2) @ w + L * v0[:, 1] ** 2 + G * v1[:, 1] ** 2 + 2 * m * v0[:, 1] * v1[:, 1]
     if np.any(norm2[flex] <= 0):
         raise ParameterError(
