@@ -161,6 +161,8 @@ class ModeShapes:
         else:
             spring = self.K * np.outer(dbase, dbase)
         stiff = (dd * w) @ dd.T + spring
+        # symmetric by construction; remove the rounding asymmetry of the products
+        mass, stiff, ipp = ((v + v.T) / 2 for v in (mass, stiff, ipp))
         values = dict(
             mass_matrix=mass, stiffness_matrix=stiff, int_phi=phi @ w, int_x_phi=phi @ (w * X),
             int_phi_phi=ipp, phi_tip=tip, dphi_tip=dtip, dphi_base=dbase, ddphi_base=ddbase,
