@@ -1,0 +1,62 @@
+"""The project's set-up contract: README quick start, .ci/run, and the flexctrl command."""
+
+from __future__ import annotations
+
+import re
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from flexctrl.cli import main
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def _quick_start():
+    text = (ROOT / "README.md").read_text()
+    m = re.search(r"## Quick start\s*\n\s*```sh\n(.*?)```", text, re.S)
+    assert m, "README needs a fenced sh block right under '## Quick start'"
+    return [line for line in m.group(1).splitlines() if line.strip()]
+
+
+def test_readme_has_exactly_two_commands_and_ci_runs_the_second():
+    lines = _quick_start()
+    assert len(lines) == 2
+    assert "flexctrl" in lines[0] and "pytest" in lines[1]
+    ci = (ROOT / ".ci" / "run").read_text().splitlines()
+    assert lines[1] in ci, ".ci/run must run the README's test command verbatim"
+
+
+@pytest.mark.parametrize("sub", [[], ["modes"], ["seed-figures"]])
+def test_help_on_every_sub_command(sub):
+    out = subprocess.run([sys.executable, "-m", "flexctrl.cli", *sub, "--help"], capture_output=True, text=True)
+    assert out.returncode == 0 and "usage: flexctrl" in out.stdout
+
+
+def test_modes_command_writes_table_and_plot(tmp_path, capsys):
+    assert main(["modes", "--out", str(tmp_path), "--n-modes", "4"]) == 0
+    text = capsys.readouterr().out
+    assert "alpha" in text and "omega [rad/s]" in text
+    assert (tmp_path / "modes.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    rows = [r for r in (tmp_path / "modes.txt").read_text().splitlines() if re.match(r"\s+\d+\s", r)]
+    assert len(rows) == 4
+
+
+def test_seed_figures_command(tmp_path):
+    assert main(["seed-figures", "--out", str(tmp_path), "--figures", "2", "10", "--n-K", "30", "--quiet"]) == 0
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["seed_figure_02.png", "seed_figure_10.png"]
+
+
+def test_bad_input_exits_2_without_output(tmp_path, capsys):
+    bad = tmp_path / "bad.toml"
+    bad.write_text("[link]\nlength = -1.0\nflexural_rigidity = 1.0\nlinear_density = 1.0\n"
+                   "joint_stiffness = 1.0\nhub_inertia = 1.0\n")
+    out = tmp_path / "out"
+    assert main(["modes", str(bad), "--out", str(out)]) == 2
+    err = capsys.readouterr().err
+    assert "length" in err and "Traceback" not in err
+    assert not out.exists()
+    assert main(["seed-figures", "--figures", "12", "--out", str(out)]) == 2
+    assert not out.exists()
