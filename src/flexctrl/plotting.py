@@ -26,21 +26,21 @@ def plot_seed_figure(fig_data: SeedFigure) -> Figure:
     ax.set_ylabel(rf"$\alpha_{{{fig_data.link}{fig_data.mode}}}$")
     title = f"Seed Figure {fig_data.number}: link {fig_data.link}, wave number {fig_data.mode} ({fixed})"
     if fig_data.assumed:
-        title += f"\n{sym} values assumed (not stated in the seed)"
+        title += "\n" + fig_data.assumed
     ax.set_title(title, fontsize=9)
     ax.grid(True, which="both", alpha=0.3)
     ax.legend()
     return fig
 
 
-def plot_mode_shapes(modes: ModeShapes, *, n_points: int = 401, length: float = 1.0) -> Figure:
-    """Eq. 30-normalised mode shapes Phi_j(x / l) along the link (x in metres if ``length`` given)."""
+def plot_mode_shapes(modes: ModeShapes, *, n_points: int = 401, length: float | None = None) -> Figure:
+    """Eq. 30-normalised mode shapes Phi_j(x / l) along the link (against x in metres if ``length`` [m] given)."""
     fig = Figure(figsize=(6.0, 4.0), layout="constrained")
     ax = fig.add_subplot()
     X = np.linspace(0.0, 1.0, n_points)
     for j, (a, phi) in enumerate(zip(modes.alpha, modes.evaluate(X))):
-        ax.plot(X * length, phi, label=rf"mode {j + 1}, $\alpha = {a:.4f}$")
-    ax.set_xlabel("x [m]" if length != 1.0 else "X = x / l")
+        ax.plot(X * (length or 1.0), phi, label=rf"mode {j + 1}, $\alpha = {a:.4f}$")
+    ax.set_xlabel("X = x / l" if length is None else "x [m]")
     ax.set_ylabel(r"$\Phi_j$ (eq. 30 normalised)")
     ax.set_title(f"K = {modes.K:g}, Lambda = {modes.Lambda:g}, Gamma = {modes.Gamma:g}, mu = {modes.mu:g}", fontsize=9)
     ax.grid(True, alpha=0.3)

@@ -27,18 +27,21 @@ class _Spec:
     varied: str
     values: tuple[float, ...]
     fixed: dict
-    assumed: bool = False
+    assumed: str = ""
 
+
+_ASSUMED_MU2 = "assumed: mu = 0 for link 2 (the seed gives no mu for link 2)"
+_ASSUMED_L2 = "assumed: Lambda values and mu = 0 (not stated in the seed)"
 
 _FIG = {
     2: _Spec(number=2, link=1, mode=1, varied="Lambda", values=(2.0, 3.76, 4.5), fixed=dict(Gamma=0.96, mu=1.149)),
     3: _Spec(number=3, link=1, mode=2, varied="Lambda", values=(2.0, 3.76, 4.5), fixed=dict(Gamma=0.96, mu=1.149)),
-    4: _Spec(number=4, link=2, mode=1, varied="Lambda", values=(0.5, 0.7, 1.0), fixed=dict(Gamma=0.0028, mu=0.0), assumed=True),
-    5: _Spec(number=5, link=2, mode=2, varied="Lambda", values=(0.5, 0.7, 1.0), fixed=dict(Gamma=0.0028, mu=0.0), assumed=True),
+    4: _Spec(number=4, link=2, mode=1, varied="Lambda", values=(0.5, 0.7, 1.0), fixed=dict(Gamma=0.0028, mu=0.0), assumed=_ASSUMED_L2),
+    5: _Spec(number=5, link=2, mode=2, varied="Lambda", values=(0.5, 0.7, 1.0), fixed=dict(Gamma=0.0028, mu=0.0), assumed=_ASSUMED_L2),
     6: _Spec(number=6, link=1, mode=1, varied="Gamma", values=(0.4, 0.96, 1.3), fixed=dict(Lambda=3.76, mu=1.149)),
     7: _Spec(number=7, link=1, mode=2, varied="Gamma", values=(0.4, 0.96, 1.3), fixed=dict(Lambda=3.76, mu=1.149)),
-    8: _Spec(number=8, link=2, mode=1, varied="Gamma", values=(0.0028, 0.01), fixed=dict(Lambda=0.7, mu=0.0)),
-    9: _Spec(number=9, link=2, mode=2, varied="Gamma", values=(0.0028, 0.01), fixed=dict(Lambda=0.7, mu=0.0)),
+    8: _Spec(number=8, link=2, mode=1, varied="Gamma", values=(0.0028, 0.01), fixed=dict(Lambda=0.7, mu=0.0), assumed=_ASSUMED_MU2),
+    9: _Spec(number=9, link=2, mode=2, varied="Gamma", values=(0.0028, 0.01), fixed=dict(Lambda=0.7, mu=0.0), assumed=_ASSUMED_MU2),
     10: _Spec(number=10, link=1, mode=1, varied="mu", values=(0.5, 1.149, 3.0), fixed=dict(Lambda=3.76, Gamma=0.96)),
     11: _Spec(number=11, link=1, mode=2, varied="mu", values=(0.5, 1.149, 3.0), fixed=dict(Lambda=3.76, Gamma=0.96)),
 }
@@ -66,8 +69,8 @@ class SeedFigure:
     admissible : tuple of bool
         Whether each curve's tip body is physically admissible (Lambda Gamma >= mu^2); an
         inadmissible curve is computed uncertified.
-    assumed : bool
-        True where the seed does not state the varied values and flexctrl chose them.
+    assumed : str
+        What flexctrl had to assume where the seed does not state a value ("" if nothing).
     """
 
     number: int
@@ -79,7 +82,7 @@ class SeedFigure:
     fixed: dict
     alpha: np.ndarray
     admissible: tuple
-    assumed: bool
+    assumed: str
 
 
 def seed_figure(number: int, *, n_K: int = 400) -> SeedFigure:

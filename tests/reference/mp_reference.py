@@ -295,8 +295,13 @@ def mp_wave_numbers(K, Lambda, Gamma, mu, n_modes, dps=40, *, scan_step=SCAN_STE
 
         found = []
 
+        sep = mp.mpf(10) ** (-(dps // 2))
+
         def add_root(lo, hi, flo, fhi):
             r = _refine(f, lo, hi, flo, fhi)
+            # a grid point landing exactly on a root (D == 0) brackets it twice
+            if any(abs(r - q) <= sep * (1 + r) for q in found[-2:]):
+                return
             _verify_root(f, r, dps)
             found.append(r)
 

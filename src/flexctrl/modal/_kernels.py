@@ -72,7 +72,13 @@ def char(a, K, L, G, m):
 
 @numba.njit(**_JIT)
 def count(a, K, L, G, m):
-    """Wittrick-Williams count: number of wave numbers strictly below a > 0.
+    """Wittrick-Williams count: number of wave numbers strictly below a > 0 (see :func:`count_char`)."""
+    return count_char(a, K, L, G, m)[0]
+
+
+@numba.njit(**_JIT)
+def count_char(a, K, L, G, m):
+    """Wittrick-Williams count N(a), and :func:`char` at a, which it computes on the way.
 
     The structure's dynamic stiffness D (DOFs theta_0, w_1, theta_1; theta_0 dropped for K = inf)
     has poles at the member's clamped-clamped wave numbers; den * D is entire, with
@@ -96,6 +102,7 @@ def count(a, K, L, G, m):
     a4 = a3 * a
     dsign = den >= 0.0
     if math.isinf(K):
+        g = B
         s0 = (a3 * (s + c * t) - a4 * L * den) >= 0.0
         s1 = dsign == (B >= 0.0)
         neg = (0 if s0 else 1) + (1 if s1 != s0 else 0)
@@ -104,7 +111,8 @@ def count(a, K, L, G, m):
         s0 = (a * P + K * den) >= 0.0
         x = 2.0 * a4 * c + K * a3 * (s + c * t) - L * a4 * a * P - L * K * a4 * den
         s1 = dsign == (x >= 0.0)
-        s2 = (-a * A + K * B) >= 0.0
+        g = (-a * A + K * B) / (1.0 + K)
+        s2 = g >= 0.0
         neg = (0 if s0 else 1) + (1 if s1 != s0 else 0) + (1 if s2 != s1 else 0)
         ndof = 3
     if den < 0:
@@ -113,64 +121,85 @@ def count(a, K, L, G, m):
     sg = 1.0 if den > 0 else (-1.0 if den < 0 else 0.0)
     par = 1.0 if i % 2 == 0 else -1.0
     j0 = i - int(round((1.0 - par * sg) / 2.0))
-    return j0 + neg
+    return j0 + neg, g
 
 
 @numba.njit(**_JIT)
-def chandrupatla(x0, x1, K, L, G, m):
-    """Root of ``char`` in a sign-changing bracket (Chandrupatla, Adv. Eng. Softw. 28, 1997).
+def char_d(a, K, L, G, m):
+    """:func:`char` and its derivative in a, from the derivatives of the bounded terms.
 
-    Returns (root, ok); ok is False when the bracket does not change sign.
+    With every term divided by cosh a (the trailing -tanh a * term comes from d/da sech a):
+    P' = 2R - tP, Q' = 2cos - tQ, R' = Q - tR, (cos cosh)' = -P - t cos,
+    (1 + cos cosh)' = -P - t Cp, (1 - cos cosh)' = P - t Cm.
     """
-    b = x0
-    a = x1
-    fa = char(a, K, L, G, m)
-    fb = char(b, K, L, G, m)
-    if fa == 0.0:
-        return a, True
-    if fb == 0.0:
-        return b, True
-    if (fa > 0) == (fb > 0):
-        return 0.5 * (x0 + x1), False
-    c = a
-    fc = fa
-    t = 0.5
+    s, c, t, sech, P, Cm = terms(a)
+    Q = s + c * t
+    R = s * t
+    Cp = sech + c
+    dP = 2.0 * R - t * P
+    dQ = 2.0 * c - t * Q
+    dR = Q - t * R
+    dc = -P - t * c
+    dCp = -P - t * Cp
+    dCm = P - t * Cm
+    d = G * L - m * m
+    a2 = a * a
+    a3 = a2 * a
+    a4 = a2 * a2
+    B = Cp - L * a * P - G * a3 * Q + d * a4 * Cm - 2.0 * m * a2 * R
+    dB = (dCp - L * (P + a * dP) - G * (3.0 * a2 * Q + a3 * dQ) + d * (4.0 * a3 * Cm + a4 * dCm)
+          - 2.0 * m * (2.0 * a * R + a2 * dR))
+    if math.isinf(K):
+        return B, dB
+    A = P * (1.0 - d * a4) + 2.0 * L * a * R + 2.0 * G * a3 * c + 2.0 * m * a2 * Q
+    dA = (dP * (1.0 - d * a4) - 4.0 * d * a3 * P + 2.0 * L * (R + a * dR) + 2.0 * G * (3.0 * a2 * c + a3 * dc)
+          + 2.0 * m * (2.0 * a * Q + a2 * dQ))
+    w = 1.0 / (1.0 + K)
+    return (-a * A + K * B) * w, (-A - a * dA + K * dB) * w
+
+
+@numba.njit(**_JIT)
+def newton_bracketed(lo, hi, flo, fhi, K, L, G, m):
+    """Root of ``char`` in a sign-changing bracket by Newton's method, safeguarded by bisection.
+
+    The bracket is kept (a Newton step leaving it, or not halving the step, is replaced by a
+    bisection), so the root stays inside the certified bracket. ``flo`` and ``fhi`` are char at
+    the ends (known from the counts). Returns (root, ok); ok is False when the bracket does not
+    change sign.
+    """
+    if flo == 0.0:
+        return lo, True
+    if fhi == 0.0:
+        return hi, True
+    if (flo > 0) == (fhi > 0):
+        return 0.5 * (lo + hi), False
+    if flo > 0:  # orient so that f(lo) < 0 < f(hi); lo may then exceed hi
+        lo, hi = hi, lo
+        flo, fhi = fhi, flo
+    # Newton-Raphson safeguarded by bisection (the classic rtsafe scheme), from the regula falsi point
+    x = lo - flo * (hi - lo) / (fhi - flo)
+    dx_old = abs(hi - lo)
+    dx = dx_old
+    f, df = char_d(x, K, L, G, m)
     for _ in range(200):
-        xt = a + t * (b - a)
-        ft = char(xt, K, L, G, m)
-        if (ft > 0) == (fa > 0):
-            c = a
-            fc = fa
+        if f == 0.0:
+            return x, True
+        if f < 0.0:
+            lo = x
         else:
-            c = b
-            b = a
-            fc = fb
-            fb = fa
-        a = xt
-        fa = ft
-        if abs(fa) < abs(fb):
-            xm = a
-            fm = fa
+            hi = x
+        if ((x - hi) * df - f) * ((x - lo) * df - f) > 0.0 or abs(2.0 * f) > abs(dx_old * df):
+            dx_old = dx
+            dx = 0.5 * (hi - lo)
+            x = lo + dx
         else:
-            xm = b
-            fm = fb
-        if fm == 0.0:
-            return xm, True
-        tol = 2.0 * _EPS * abs(xm) + 1e-300
-        tlim = tol / abs(b - c)
-        if tlim > 0.5:
-            return xm, True
-        xi = (a - b) / (c - b)
-        phi = (fa - fb) / (fc - fb)
-        if phi * phi < xi and (1.0 - phi) * (1.0 - phi) < 1.0 - xi:
-            t = fa / (fb - fa) * fc / (fb - fc) + (c - a) / (b - a) * fa / (fc - fa) * fb / (fc - fb)
-        else:
-            t = 0.5
-        if t < tlim:
-            t = tlim
-        if t > 1.0 - tlim:
-            t = 1.0 - tlim
-    return xm, True
+            dx_old = dx
+            dx = f / df
+            x = x - dx
+        if abs(dx) <= 2.0 * _EPS * abs(x):
+            return x, True
+        f, df = char_d(x, K, L, G, m)
+    return x, True
 
 
 @numba.njit(**_JIT)
@@ -178,7 +207,8 @@ def solve_one(K, L, G, m, n, out, brackets):
     """First n certified wave numbers of one admissible parameter set, written to out[:n].
 
     brackets[j] receives (lo, hi) with N(lo) = j and N(hi) = j + 1 (0-based j): the certificate.
-    Grid points sit between the clamped-clamped wave numbers (near odd multiples of pi/2), where
+    Grid points sit at odd multiples of pi/4, between the clamped-clamped wave numbers (near odd
+    multiples of pi/2), where
     the count is best conditioned; alpha_n < n pi guarantees the grid reaches every root.
     """
     h = 0.5 * math.pi
@@ -190,31 +220,35 @@ def solve_one(K, L, G, m, n, out, brackets):
         j = 2
     lo_a = 0.0
     lo_n = 0  # alpha = 0: nothing strictly below (K = 0: the first bisection step moves lo > 0)
+    lo_f = char(0.0, K, L, G, m)
     k = 1
     hi_a = h * (k - 0.5)
-    hi_n = count(hi_a, K, L, G, m)
+    hi_n, hi_f = count_char(hi_a, K, L, G, m)
     while j <= n:
         while hi_n < j:
             lo_a = hi_a
             lo_n = hi_n
+            lo_f = hi_f
             k += 1
             hi_a = h * (k - 0.5)
-            hi_n = count(hi_a, K, L, G, m)
-        a_lo, n_lo, a_hi, n_hi = lo_a, lo_n, hi_a, hi_n
+            hi_n, hi_f = count_char(hi_a, K, L, G, m)
+        a_lo, n_lo, f_lo, a_hi, n_hi, f_hi = lo_a, lo_n, lo_f, hi_a, hi_n, hi_f
         for _ in range(2000):
             if n_lo == j - 1 and n_hi == j:
                 break
             mid = 0.5 * (a_lo + a_hi)
             if mid <= a_lo or mid >= a_hi:
                 break
-            nm = count(mid, K, L, G, m)
+            nm, fm = count_char(mid, K, L, G, m)
             if nm >= j:
                 a_hi = mid
                 n_hi = nm
+                f_hi = fm
             else:
                 a_lo = mid
                 n_lo = nm
-        root, ok = chandrupatla(a_lo, a_hi, K, L, G, m)
+                f_lo = fm
+        root, ok = newton_bracketed(a_lo, a_hi, f_lo, f_hi, K, L, G, m)
         if not ok:
             # Root within ulps of an end of its bracket: the count alone is exact, bisect on it.
             x_lo, x_hi = a_lo, a_hi
@@ -232,6 +266,7 @@ def solve_one(K, L, G, m, n, out, brackets):
         brackets[j - 1, 1] = a_hi
         lo_a = a_hi
         lo_n = n_hi
+        lo_f = f_hi
         j += 1
 
 

@@ -96,7 +96,7 @@ def characteristic_function(alpha, K, Lambda=0.0, Gamma=0.0, mu=0.0) -> np.ndarr
     """Bounded form of eq. 25: ``(-alpha A + K B) / (cosh(alpha) (1 + K))``.
 
     Its zeros in alpha > 0 are exactly the wave numbers (eq. 21); it is B / cosh alpha for
-    ``K = inf`` (eq. 32) and ``-alpha A / cosh alpha`` for ``K = 0``, whose triple zero at alpha = 0
+    ``K = inf`` (eq. 32) and ``-alpha A / cosh alpha`` for ``K = 0``, whose fourfold zero at alpha = 0
     is the rigid mode. Written with sin, cos, tanh and sech, every term is bounded by a polynomial
     in alpha, so it evaluates at any alpha without overflow; P and 1 - cos cosh, which cancel at
     small alpha, come from their Taylor series below alpha = 1.

@@ -17,7 +17,7 @@ The solver isolates every requested root in a bracket [lo, hi] with N(lo) = j - 
 (count bisection from a grid of spacing pi/2 placed between the clamped-clamped wave numbers), then
 converges on the bounded characteristic function
 (:func:`~flexctrl.modal.frequency_equation.characteristic_function`) inside that bracket with
-Chandrupatla's method, to a few ulps. The loop runs as compiled code (:mod:`._kernels`), in parallel
+Newton's method safeguarded by bisection (analytic derivative), to a few ulps. The loop runs as compiled code (:mod:`._kernels`), in parallel
 over parameter sets.
 """
 
