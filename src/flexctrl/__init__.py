@@ -2,7 +2,8 @@
 
 The pipeline runs one way: :mod:`flexctrl.params` (SI parameters and the seed's dimensionless
 groups) -> :mod:`flexctrl.modal` (frequency equation, certified wave numbers, eq. 30 modes) ->
-models -> controllers -> simulation -> robustness -> report.
+:mod:`flexctrl.models` (per-link, coupled nonlinear, linearised) -> controllers -> simulation ->
+robustness -> report.
 """
 
 from .errors import (
@@ -21,6 +22,16 @@ from .modal import (
     frequency_matrix,
     mode_shapes,
     wave_numbers,
+)
+from .models import (
+    ArmDynamics,
+    CoupledModel,
+    LinkModel,
+    LumpingPolicy,
+    arm_dynamics,
+    coupled_model,
+    link_model,
+    lumped_tip_bodies,
 )
 from .params import (
     Arm,
@@ -44,4 +55,6 @@ __all__ = [
     "frequency_determinant", "frequency_matrix", "mode_shapes", "wave_numbers",
     "InadmissibleTipBodyError", "InadmissibleTipBodyWarning", "NotCertifiedWarning",
     "ParameterError", "SolverError",
+    "ArmDynamics", "CoupledModel", "LinkModel", "LumpingPolicy", "arm_dynamics", "coupled_model", "link_model",
+    "lumped_tip_bodies",
 ]

@@ -27,6 +27,7 @@ below 1e-14 for the products of two modes, checked in the tests against an indep
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass, field
 
@@ -218,8 +219,17 @@ def quadrature(alpha_max: float, n_nodes: int | None = None):
     """
     if n_nodes is None:
         n_nodes = 64 + int(math.ceil(1.2 * alpha_max))
+    return _gauss_legendre(int(n_nodes))
+
+
+@functools.lru_cache(maxsize=64)
+def _gauss_legendre(n_nodes: int):
+    # leggauss costs ~10 ms at a few hundred nodes; parameter sweeps rebuild modes thousands of times
     x, w = np.polynomial.legendre.leggauss(n_nodes)
-    return 0.5 * (x + 1.0), 0.5 * w
+    X, W = 0.5 * (x + 1.0), 0.5 * w
+    X.setflags(write=False)
+    W.setflags(write=False)
+    return X, W
 
 
 def _tip_matrix(alpha, K, L, G, m) -> np.ndarray:
