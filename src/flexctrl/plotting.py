@@ -46,3 +46,53 @@ def plot_mode_shapes(modes: ModeShapes, *, n_points: int = 401, length: float | 
     ax.grid(True, alpha=0.3)
     ax.legend(fontsize=7)
     return fig
+
+
+def plot_response(result, *, title: str = "") -> Figure:
+    """Joint angles against their reference, tip deflections and torques of one closed-loop run.
+
+    Parameters
+    ----------
+    result : flexctrl.simulate.SimulationResult
+    title : str
+        Figure title.
+    """
+    n = result.reference.shape[1]
+    fig = Figure(figsize=(7.0, 7.0), layout="constrained")
+    ax1, ax2, ax3 = fig.subplots(3, 1, sharex=True)
+    for i in range(n):
+        line, = ax1.plot(result.t, result.output(f"theta{i + 1}"), label=rf"$\theta_{i + 1}$")
+        ax1.plot(result.t, result.reference[:, i], ls="--", color=line.get_color(), lw=0.8)
+        name = f"tip_deflection{i + 1}"
+        if name in result.output_names:
+            ax2.plot(result.t, 1e3 * result.output(name), label=f"link {i + 1}")
+        ax3.step(result.t[:-1], result.u[:, i], where="post", label=rf"$\tau_{i + 1}$")
+    if result.torque_limit is not None:
+        for lim in np.unique(result.torque_limit):
+            ax3.axhline(lim, color="k", lw=0.6, ls=":")
+            ax3.axhline(-lim, color="k", lw=0.6, ls=":")
+    ax1.set_ylabel("joint angle [rad]\n(dashed: reference)")
+    ax2.set_ylabel("tip deflection [mm]")
+    ax3.set_ylabel("torque [N m]")
+    ax3.set_xlabel("t [s]")
+    for ax in (ax1, ax2, ax3):
+        ax.grid(True, alpha=0.3)
+        ax.legend(fontsize=8, loc="best")
+    if title:
+        fig.suptitle(title, fontsize=10)
+    return fig
+
+
+def plot_comparison(results: dict, *, output: str = "tip_deflection2") -> Figure:
+    """One output of several runs on one axis (e.g. controllers compared on the same manoeuvre)."""
+    fig = Figure(figsize=(7.0, 3.5), layout="constrained")
+    ax = fig.add_subplot()
+    for name, res in results.items():
+        y = res.output(output)
+        scale, unit = (1e3, "mm") if output.startswith("tip_deflection") else (1.0, "")
+        ax.plot(res.t, scale * y, label=name)
+    ax.set_xlabel("t [s]")
+    ax.set_ylabel(f"{output} [{unit}]" if unit else output)
+    ax.grid(True, alpha=0.3)
+    ax.legend(fontsize=8)
+    return fig

@@ -1,0 +1,147 @@
+"""What every controller is: an immutable description plus an explicit running state.
+
+A controller runs at its sample period ``dt`` [s] (zero-order hold on its torques). It reads the
+plant outputs it names in ``sensors`` (python-control output names such as ``theta1``,
+``joint_deflection2``), the joint-angle reference r [rad] (one per joint, absolute), and returns
+the actuator torques [N m]. Its running state (observer estimate, integrator, warm start) lives in
+a separate state object that ``start`` creates and ``step`` returns anew, so one description can
+drive many simulations.
+
+Linear controllers are discrete-time LTI systems in deviation variables about their design point
+(y0, r0 = theta0, u0):
+
+    xc[k+1] = Ac xc[k] + Bc [y[k] - y0; r[k] - r0],   u[k] = u0 + Cc xc[k] + Dc [y[k] - y0; r[k] - r0],
+
+available as a named python-control system by :meth:`LinearController.as_lti`; that is what
+:func:`flexctrl.closed_loop` interconnects with a plant.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any, Protocol
+
+import control
+import numpy as np
+
+from ..errors import ParameterError
+
+__all__ = ["Controller", "ControllerStep", "LinearController", "LinearControllerState"]
+
+
+@dataclass(frozen=True)
+class ControllerStep:
+    """One controller step: torques [N m], the new running state, and a status string ("ok" or why not)."""
+
+    u: np.ndarray
+    state: Any
+    status: str = "ok"
+
+
+class Controller(Protocol):
+    """Interface of every controller (see module docstring)."""
+
+    dt: float
+    sensors: tuple[str, ...]
+    n_joints: int
+
+    def start(self, y0: np.ndarray, r0: np.ndarray) -> Any:
+        """Initial running state from the first measurement (ordered as ``sensors``) and reference."""
+
+    def step(self, state: Any, y: np.ndarray, r: np.ndarray) -> ControllerStep:
+        """Torques for measurement ``y`` and reference ``r`` at this sample."""
+
+
+@dataclass(frozen=True)
+class LinearControllerState:
+    """Running state of a :class:`LinearController`: its LTI state vector xc."""
+
+    xc: np.ndarray
+
+
+@dataclass(frozen=True, kw_only=True, eq=False)
+class LinearController:
+    """A discrete-time LTI controller in deviation variables (see module docstring).
+
+    Attributes
+    ----------
+    name : str
+        What it is (e.g. "joint PD", "LQG").
+    dt : float
+        Sample period [s].
+    sensors : tuple of str
+        Plant outputs read, in the order of the measurement vector.
+    n_joints : int
+        Number of torques (and references).
+    Ac, Bc, Cc, Dc : numpy.ndarray
+        Controller matrices; inputs [y - y0 (len(sensors)); r - r0 (n_joints)].
+    y0 : numpy.ndarray, shape (len(sensors),)
+        Sensor values at the design point.
+    r0 : numpy.ndarray, shape (n_joints,)
+        Joint angles of the design point [rad].
+    u0 : numpy.ndarray, shape (n_joints,)
+        Torque at the design point (holding torque under gravity) [N m].
+    xc0 : callable or None
+        Optional map (y - y0, r - r0) -> initial controller state (e.g. an observer starting at
+        the measured joint angles); zeros if None.
+    info : dict
+        Design data (gains, weights, poles) for reports.
+    """
+
+    name: str
+    dt: float
+    sensors: tuple[str, ...]
+    n_joints: int
+    Ac: np.ndarray
+    Bc: np.ndarray
+    Cc: np.ndarray
+    Dc: np.ndarray
+    y0: np.ndarray
+    r0: np.ndarray
+    u0: np.ndarray
+    xc0: Any = None
+    info: dict = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        if not (np.isfinite(self.dt) and self.dt > 0):
+            raise ParameterError(f"dt must be a positive sample period in seconds, got {self.dt!r}")
+        nc, ni, no = self.Ac.shape[0], len(self.sensors) + self.n_joints, self.n_joints
+        shapes = {"Ac": (nc, nc), "Bc": (nc, ni), "Cc": (no, nc), "Dc": (no, ni)}
+        for k, s in shapes.items():
+            if getattr(self, k).shape != s:
+                raise ParameterError(f"LinearController.{k} must have shape {s}, got {getattr(self, k).shape}")
+
+    def start(self, y0: np.ndarray, r0: np.ndarray) -> LinearControllerState:
+        """Initial state: zeros, or ``xc0(y - y0, r - r0)``."""
+        if self.xc0 is None:
+            return LinearControllerState(np.zeros(self.Ac.shape[0]))
+        return LinearControllerState(np.asarray(self.xc0(np.asarray(y0) - self.y0, np.asarray(r0) - self.r0)))
+
+    def step(self, state: LinearControllerState, y: np.ndarray, r: np.ndarray) -> ControllerStep:
+        """u = u0 + Cc xc + Dc e, xc+ = Ac xc + Bc e, e = [y - y0; r - r0]."""
+        e = np.concatenate([np.asarray(y, float) - self.y0, np.asarray(r, float) - self.r0])
+        u = self.u0 + self.Cc @ state.xc + self.Dc @ e
+        return ControllerStep(u=u, state=LinearControllerState(self.Ac @ state.xc + self.Bc @ e))
+
+    def as_lti(self) -> control.StateSpace:
+        """The controller as a discrete python-control system on deviation signals.
+
+        Inputs ``<sensor>`` (deviation from y0) and ``r<i>`` (reference deviation); outputs
+        ``tau<i>`` (deviation from u0); sample time ``dt``.
+        """
+        inputs = list(self.sensors) + [f"r{i + 1}" for i in range(self.n_joints)]
+        outputs = [f"tau{i + 1}" for i in range(self.n_joints)]
+        states = [f"xc{i}" for i in range(self.Ac.shape[0])]
+        return control.ss(self.Ac, self.Bc, self.Cc, self.Dc, self.dt, inputs=inputs, outputs=outputs,
+                          states=states or None, name=self.name.replace(" ", "_"))
+
+
+def sensor_rows(ss: control.StateSpace, sensors) -> np.ndarray:
+    """Row indices of the named outputs ``sensors`` of ``ss`` (ParameterError with the valid names)."""
+    names = list(ss.output_labels)
+    rows = []
+    for s in sensors:
+        if s not in names:
+            raise ParameterError(f"sensor {s!r} is not an output of the model; choose from {names}")
+        rows.append(names.index(s))
+    return np.array(rows, dtype=int)

@@ -1,0 +1,241 @@
+"""LQR, LQI and LQG designs on the coupled model (python-control does the Riccati work).
+
+Designs are discrete-time, at the controller's sample period ``dt``: the design model's
+StateSpace is discretised with a zero-order hold (``control.c2d``), the gain comes from
+``control.dlqr`` and the Kalman gain from ``control.dlqe``.
+
+Tracking: a joint-angle reference r maps to the steady state (x_s, u_s) = (N_x, N_u) (r - r0)
+solving A x_s + B u_s = 0, theta(x_s) = r - r0 (the arm at rest at the target, deflected as
+gravity requires). The law is u = u0 + u_s - K_x (x_hat - x_s) - K_z z, with z the integral of
+(r - theta) for LQI (``integral=True``) and x_hat the Kalman estimate (predictor form,
+x_hat+ = A x_hat + B u + L (y - C x_hat)) built from the sensors the design names: the controller
+never reads plant states.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import control
+import numpy as np
+
+from ..errors import ParameterError
+from ..models.linearize import CoupledModel
+from .base import LinearController, sensor_rows
+
+__all__ = ["LQRDesign", "lqr_design", "lqg"]
+
+
+def _weight_matrix(name, W, n, ss=None):
+    """Q/R from a matrix, a diagonal, a scalar, or {output name: weight} (Q = sum w c_y^T c_y)."""
+    if isinstance(W, dict):
+        if ss is None:
+            raise ParameterError(f"{name} as a dict of output weights needs a model with named outputs")
+        rows = sensor_rows(ss, list(W))
+        C = np.asarray(ss.C)[rows]
+        w = np.array([float(v) for v in W.values()])
+        if np.any(~np.isfinite(w)) or np.any(w < 0):
+            raise ParameterError(f"{name} weights must be finite and >= 0, got {W!r}")
+        return C.T @ np.diag(w) @ C
+    W = np.asarray(W, dtype=float)
+    if W.ndim == 0:
+        W = np.full(n, float(W))
+    if W.ndim == 1:
+        W = np.diag(W)
+    if W.shape != (n, n) or not np.all(np.isfinite(W)):
+        raise ParameterError(f"{name} must be a scalar, {n} diagonal weights or a ({n}, {n}) matrix, got shape {W.shape}")
+    if not np.allclose(W, W.T):
+        raise ParameterError(f"{name} must be symmetric")
+    return W
+
+
+def _check_model(model):
+    if not isinstance(model, CoupledModel):
+        raise ParameterError(
+            f"model must be a CoupledModel (flexctrl.coupled_model(...)), got {type(model).__name__}; a single "
+            "link is a one-link Arm"
+        )
+
+
+@dataclass(frozen=True, kw_only=True, eq=False)
+class LQRDesign:
+    """A discrete LQR/LQI design (gains and the discretised model it was computed on).
+
+    Attributes
+    ----------
+    K : numpy.ndarray, shape (n_joints, n_x [+ n_joints])
+        Gain of ``control.dlqr`` on [x; z] (z: integral states when ``integral``).
+    Ad, Bd : numpy.ndarray
+        ZOH-discretised design model (deviation variables); augmented with z for LQI.
+    Q, R : numpy.ndarray
+        Weights actually used (augmented for LQI).
+    Nx, Nu : numpy.ndarray, shapes (n_x, n_joints), (n_joints, n_joints)
+        Reference maps of the steady state (module docstring).
+    poles : numpy.ndarray
+        Closed-loop eigenvalues eig(Ad - Bd K) (z-plane).
+    dt : float
+        Sample period [s].
+    integral : bool
+        LQI (integral of joint-angle error) or plain LQR.
+    model : CoupledModel
+        The design model.
+    """
+
+    K: np.ndarray
+    Ad: np.ndarray
+    Bd: np.ndarray
+    Q: np.ndarray
+    R: np.ndarray
+    Nx: np.ndarray
+    Nu: np.ndarray
+    poles: np.ndarray
+    dt: float
+    integral: bool
+    model: CoupledModel = field(repr=False)
+
+
+def _theta_rows(ss, n):
+    return sensor_rows(ss, [f"theta{i + 1}" for i in range(n)])
+
+
+def lqr_design(model: CoupledModel, Q, R, *, dt: float, integral: bool = False,
+               integral_weight=1.0) -> LQRDesign:
+    """Discrete LQR (or LQI) gain on the ZOH-discretised coupled model.
+
+    Parameters
+    ----------
+    model : CoupledModel
+        Design model (deviation variables about its operating point).
+    Q : array_like or dict
+        State weight: (n_x, n_x) matrix, n_x diagonal weights, scalar, or {output name: weight}
+        meaning Q = sum_w w C_y^T C_y (e.g. {"theta1": 100, "tip_deflection1": 1e4}).
+    R : array_like
+        Torque weight [1/(N m)^2]: scalar, n_joints diagonal, or matrix.
+    dt : float
+        Sample period [s].
+    integral : bool
+        Add integral states z_i of (r_i - theta_i) [rad s] (LQI), weighted by ``integral_weight``.
+    integral_weight : float or array_like
+        Diagonal weight of z in Q (LQI only).
+
+    Returns
+    -------
+    LQRDesign
+    """
+    _check_model(model)
+    if not (np.isfinite(dt) and dt > 0):
+        raise ParameterError(f"dt must be a positive sample period in seconds, got {dt!r}")
+    ss = model.ss
+    n_x, n = ss.nstates, ss.ninputs
+    Qx = _weight_matrix("Q", Q, n_x, ss)
+    Rm = _weight_matrix("R", R, n)
+    if np.any(np.linalg.eigvalsh(Rm) <= 0):
+        raise ParameterError("R must be positive definite")
+    sysd = control.c2d(ss, dt, method="zoh")
+    Ad, Bd = np.asarray(sysd.A), np.asarray(sysd.B)
+    A, B = np.asarray(ss.A), np.asarray(ss.B)
+    Ct = np.asarray(ss.C)[_theta_rows(ss, n)]
+    M = np.block([[A, B], [Ct, np.zeros((n, n))]])
+    rhs = np.vstack([np.zeros((n_x, n)), np.eye(n)])
+    N = np.linalg.lstsq(M, rhs, rcond=None)[0]
+    Nx, Nu = N[:n_x], N[n_x:]
+    if integral:
+        Aa = np.block([[Ad, np.zeros((n_x, n))], [-dt * Ct, np.eye(n)]])
+        Ba = np.vstack([Bd, np.zeros((n, n))])
+        Qz = _weight_matrix("integral_weight", integral_weight, n)
+        Qa = np.block([[Qx, np.zeros((n_x, n))], [np.zeros((n, n_x)), Qz]])
+    else:
+        Aa, Ba, Qa = Ad, Bd, Qx
+    try:
+        K, _, poles = control.dlqr(Aa, Ba, Qa, Rm)
+    except (np.linalg.LinAlgError, ValueError) as exc:
+        raise ParameterError(
+            f"the discrete Riccati equation has no stabilising solution for these weights ({exc}); Q must "
+            "penalise every marginally stable mode: weight the joint angles (e.g. Q={'theta1': 100, ...}) "
+            "and, for LQI, the integral states"
+        ) from None
+    return LQRDesign(K=np.asarray(K), Ad=Aa, Bd=Ba, Q=Qa, R=Rm, Nx=Nx, Nu=Nu, poles=np.asarray(poles), dt=float(dt),
+                     integral=bool(integral), model=model)
+
+
+def lqg(design: LQRDesign, *, sensors, process_noise=1e-2, measurement_noise=1e-6,
+        state_noise=1e-10) -> LinearController:
+    """LQG: the LQR/LQI gain closed through a steady-state Kalman filter on named sensors.
+
+    Parameters
+    ----------
+    design : LQRDesign
+        From :func:`lqr_design`.
+    sensors : sequence of str
+        Plant outputs the controller reads (e.g. ``["theta1", "theta2", "joint_deflection1",
+        "tip_deflection2"]``); each must be an output of the design model.
+    process_noise : float or array_like
+        Covariance of torque disturbances [(N m)^2] (G = B_d), scalar or per joint.
+    measurement_noise : float or array_like
+        Sensor noise covariance (in each sensor's unit squared), scalar or per sensor.
+    state_noise : float
+        Small covariance added on every state (keeps the filter well posed).
+
+    Returns
+    -------
+    LinearController
+        States [x_hat; z]; ``info`` holds K, L and the controller and observer poles.
+    """
+    if not isinstance(design, LQRDesign):
+        raise ParameterError(f"design must be an LQRDesign from lqr_design(...), got {type(design).__name__}")
+    model, ss = design.model, design.model.ss
+    sensors = tuple(sensors)
+    if not sensors:
+        raise ParameterError("sensors must name at least one model output, e.g. ('theta1',)")
+    rows = sensor_rows(ss, sensors)
+    n_x, n = ss.nstates, ss.ninputs
+    Cs = np.asarray(ss.C)[rows]
+    sysd = control.c2d(ss, design.dt, method="zoh")
+    Ad, Bd = np.asarray(sysd.A), np.asarray(sysd.B)
+    QN = np.atleast_1d(np.asarray(process_noise, float))
+    QN = np.diag(np.broadcast_to(QN, (n,))) if QN.ndim == 1 else QN
+    RN = np.atleast_1d(np.asarray(measurement_noise, float))
+    RN = np.diag(np.broadcast_to(RN, (len(sensors),))) if RN.ndim == 1 else RN
+    G = np.hstack([Bd, np.eye(n_x)])
+    QG = np.block([[QN, np.zeros((n, n_x))], [np.zeros((n_x, n)), state_noise * np.eye(n_x)]])
+    L, _, obs_poles = control.dlqe(Ad, G, Cs, QG, RN)
+    L = np.asarray(L)
+    Kx = design.K[:, :n_x]
+    ff = Kx @ design.Nx + design.Nu  # reference feed-forward
+    ny = len(sensors)
+    theta_names = [f"theta{i + 1}" for i in range(n)]
+    dt = design.dt
+    if design.integral:
+        Kz = design.K[:, n_x:]
+        Cc = np.hstack([-Kx, -Kz])
+        Ac = np.zeros((n_x + n, n_x + n))
+        Bc = np.zeros((n_x + n, ny + n))
+        Ac[:n_x, :n_x] = Ad - L @ Cs - Bd @ Kx
+        Ac[:n_x, n_x:] = -Bd @ Kz
+        Ac[n_x:, n_x:] = np.eye(n)
+        Bc[:n_x, :ny] = L
+        Bc[:n_x, ny:] = Bd @ ff
+        Bc[n_x:, ny:] = dt * np.eye(n)
+        for i, name in enumerate(theta_names):  # integrate the measured angle where there is one
+            if name in sensors:
+                Bc[n_x + i, sensors.index(name)] = -dt
+            else:
+                Ac[n_x + i, :n_x] = -dt * np.asarray(ss.C)[sensor_rows(ss, [name])[0]]
+    else:
+        Cc = -Kx
+        Ac = Ad - L @ Cs - Bd @ Kx
+        Bc = np.hstack([L, Bd @ ff])
+    Dc = np.hstack([np.zeros((n, ny)), ff])
+    pinv = np.linalg.pinv(Cs)
+    nz = n if design.integral else 0
+
+    def xc0(yd, rd):
+        return np.concatenate([pinv @ yd, np.zeros(nz)])
+
+    y0 = np.asarray(model.y0)[rows]
+    r0 = np.asarray(model.configuration, float)
+    info = dict(K=design.K.tolist(), L=L.tolist(), controller_poles=np.asarray(design.poles).tolist(),
+                observer_poles=np.asarray(obs_poles).tolist(), integral=design.integral)
+    return LinearController(name="LQI" if design.integral else "LQG", dt=dt, sensors=sensors, n_joints=n, Ac=Ac,
+                            Bc=Bc, Cc=Cc, Dc=Dc, y0=y0, r0=r0, u0=np.asarray(model.u0, float), xc0=xc0,
+                            info=info)

@@ -1,0 +1,88 @@
+"""The linear closed loop of a sampled linear controller and a linear plant, as a python-control system.
+
+Plant: the coupled model (any joint stiffness, any mode count) discretised with a zero-order hold
+at the controller's period dt: x+ = Ad x + Bd u, y_s = C_s x on the controller's named sensors.
+Controller (:class:`~flexctrl.controllers.base.LinearController`): xc+ = Ac xc + Bc_y y_s + Bc_r r,
+u = Cc xc + Dc_y y_s + Dc_r r. Eliminating u gives the closed loop on [x; xc] with inputs r (the
+joint references) and outputs the plant's outputs and the torques, all in deviation variables: its
+eigenvalues (z-plane, |z| < 1 stable) are what stability intervals are about.
+"""
+
+from __future__ import annotations
+
+import control
+import numpy as np
+
+from ..controllers.base import LinearController, sensor_rows
+from ..errors import ParameterError
+from ..models.linearize import CoupledModel
+
+__all__ = ["closed_loop", "closed_loop_matrix", "closed_loop_modes"]
+
+
+def closed_loop_matrix(controller: LinearController, Ad: np.ndarray, Bd: np.ndarray, Cs: np.ndarray) -> np.ndarray:
+    """The closed-loop state matrix on [x; xc] (the fast path of the robustness sweeps)."""
+    ny = Cs.shape[0]
+    Bcy, Dcy = controller.Bc[:, :ny], controller.Dc[:, :ny]
+    top = np.hstack([Ad + Bd @ Dcy @ Cs, Bd @ controller.Cc])
+    bottom = np.hstack([Bcy @ Cs, controller.Ac])
+    return np.vstack([top, bottom])
+
+
+def closed_loop(controller: LinearController, plant: CoupledModel) -> control.StateSpace:
+    """Sampled linear closed loop of ``controller`` on ``plant`` (see module docstring).
+
+    Parameters
+    ----------
+    controller : LinearController
+        A linear flexctrl controller (joint PD, LQR/LQI/LQG), sample period ``dt``.
+    plant : CoupledModel
+        The (truth) plant; its outputs must include ``controller.sensors``.
+
+    Returns
+    -------
+    control.StateSpace
+        Discrete (dt = controller.dt); states: the plant's, then ``xc<i>``; inputs ``r<i>``
+        [rad]; outputs: the plant's outputs, then ``tau<i>`` [N m] (deviation variables).
+    """
+    if not isinstance(controller, LinearController):
+        raise ParameterError(
+            f"closed_loop needs a linear controller (joint PD, LQR/LQI/LQG), got {type(controller).__name__}"
+        )
+    if not isinstance(plant, CoupledModel):
+        raise ParameterError(f"plant must be a CoupledModel, got {type(plant).__name__}")
+    ss = plant.ss
+    if ss.ninputs != controller.n_joints:
+        raise ParameterError(f"controller drives {controller.n_joints} joints, the plant has {ss.ninputs}")
+    rows = sensor_rows(ss, controller.sensors)
+    d = control.c2d(ss, controller.dt, method="zoh")
+    Ad, Bd, C = np.asarray(d.A), np.asarray(d.B), np.asarray(ss.C)
+    Cs = C[rows]
+    ny = len(rows)
+    A = closed_loop_matrix(controller, Ad, Bd, Cs)
+    Bcr, Dcr = controller.Bc[:, ny:], controller.Dc[:, ny:]
+    Dcy = controller.Dc[:, :ny]
+    B = np.vstack([Bd @ Dcr, Bcr])
+    Cu = np.hstack([Dcy @ Cs, controller.Cc])
+    Cout = np.vstack([np.hstack([C, np.zeros((C.shape[0], controller.Ac.shape[0]))]), Cu])
+    Dout = np.vstack([np.zeros((C.shape[0], controller.n_joints)), Dcr])
+    states = list(ss.state_labels) + [f"xc{i}" for i in range(controller.Ac.shape[0])]
+    return control.ss(A, B, Cout, Dout, controller.dt, states=states,
+                      inputs=[f"r{i + 1}" for i in range(controller.n_joints)],
+                      outputs=list(ss.output_labels) + [f"tau{i + 1}" for i in range(controller.n_joints)],
+                      name="closed_loop")
+
+
+def closed_loop_modes(controller: LinearController, plant: CoupledModel, *, min_frequency: float = 1e-3):
+    """Natural frequencies [rad/s] and damping ratios of the closed loop's oscillatory poles.
+
+    Each z-plane pole maps to s = ln(z) / dt; complex pairs with |Im s| > ``min_frequency`` give
+    (omega_n = |s|, zeta = -Re s / |s|), one per pair, ascending in omega_n. These are what input
+    shapers are designed from (the closed-loop modes of the feedback loop they shape).
+    """
+    z = closed_loop(controller, plant).poles()
+    s = np.log(z.astype(complex)) / controller.dt
+    s = s[s.imag > min_frequency]
+    wn = np.abs(s)
+    order = np.argsort(wn)
+    return wn[order], (-s.real / wn)[order]

@@ -1,0 +1,141 @@
+"""Controllers and closed-loop simulation (issue 4): PD, LQR/LQI/LQG, shaping, simulate."""
+
+from __future__ import annotations
+
+import control
+import numpy as np
+import pytest
+
+import flexctrl
+from flexctrl.controllers.lqr import lqg, lqr_design
+from flexctrl.controllers.pd import joint_pd
+from flexctrl.controllers.shaping import input_shaper
+from flexctrl.models.arm import arm_dynamics
+from flexctrl.models.linearize import coupled_model
+from flexctrl.robustness.closed_loop import closed_loop, closed_loop_modes
+from flexctrl.simulate import Maneuver, metrics, simulate
+
+DT = 0.002
+
+
+@pytest.fixture(scope="module")
+def arm():
+    l1 = flexctrl.Link(length=0.5, flexural_rigidity=10.0, linear_density=1.0, joint_stiffness=200.0,
+                       hub_inertia=0.01, damping_ratio=0.01)
+    l2 = flexctrl.Link(length=0.4, flexural_rigidity=5.0, linear_density=0.8, joint_stiffness=100.0,
+                       hub_inertia=0.005, hub_mass=0.5, damping_ratio=0.01)
+    return flexctrl.Arm(links=[l1, l2], payload=flexctrl.Payload(mass=0.2, inertia=1e-4, offset=0.02))
+
+
+@pytest.fixture(scope="module")
+def design(arm):
+    return coupled_model(arm, [0.0, 0.0], n_modes=2)
+
+
+@pytest.fixture(scope="module")
+def truth(arm):
+    return arm_dynamics(arm, n_modes=3)
+
+
+def _pd():
+    # kd2 stays small: sampled derivative feedback on joint 2 destabilises a light, stiff relative
+    # mode of the 3-mode truth plant (its stator is a point mass) once kd2 * dt / J_eff > ~2.
+    return joint_pd([8.0, 1.0], [2.5, 0.1], dt=DT, n_joints=2)
+
+
+def _lqi(design):
+    d = lqr_design(design, {"theta1": 400.0, "theta2": 400.0, "tip_deflection1": 1e3, "tip_deflection2": 1e3},
+                   1.0, dt=DT, integral=True, integral_weight=100.0)
+    return lqg(d, sensors=["theta1", "theta2", "joint_deflection1", "joint_deflection2"])
+
+
+def test_lqr_gain_equals_python_control(design):
+    Q = np.diag(np.linspace(1.0, 12.0, 12))
+    d = lqr_design(design, Q, [0.5, 2.0], dt=DT)
+    sysd = control.c2d(design.ss, DT, method="zoh")
+    K, _, _ = control.dlqr(sysd.A, sysd.B, Q, np.diag([0.5, 2.0]))
+    np.testing.assert_allclose(d.K, K, rtol=1e-10, atol=1e-12)
+    assert np.all(np.abs(np.linalg.eigvals(sysd.A - sysd.B @ K)) < 1)
+
+
+def test_output_weights_build_Q_from_named_outputs(design):
+    d = lqr_design(design, {"theta1": 1.0, "theta2": 1.0, "tip_deflection2": 3.0}, 1.0, dt=DT)
+    C = np.asarray(design.ss.C)
+    rows = [list(design.ss.output_labels).index(n) for n in ("theta1", "theta2", "tip_deflection2")]
+    expected = sum(w * np.outer(C[r], C[r]) for w, r in zip((1.0, 1.0, 3.0), rows))
+    np.testing.assert_allclose(d.Q, expected)
+    with pytest.raises(ValueError, match="joint angles"):
+        lqr_design(design, {"tip_deflection2": 3.0}, 1.0, dt=DT)
+
+
+@pytest.mark.parametrize("integral", [False, True])
+def test_lqg_separation_principle(design, integral):
+    d = lqr_design(design, {"theta1": 100.0, "theta2": 100.0}, 1.0, dt=DT, integral=integral)
+    c = lqg(d, sensors=["theta1", "theta2", "tip_deflection1"])
+    poles = np.sort_complex(closed_loop(c, design).poles())
+    expected = np.sort_complex(np.concatenate([np.linalg.eigvals(d.Ad - d.Bd @ d.K), c.info["observer_poles"]]))
+    np.testing.assert_allclose(poles, expected, atol=1e-9)
+    assert np.max(np.abs(poles)) < 1
+
+
+def test_simulate_linear_equals_closed_loop_response(design):
+    """simulate() on the linear plant and control.forced_response of closed_loop() agree."""
+    c = _lqi(design)
+    man = Maneuver(start=(0.0, 0.0), goal=(0.3, -0.2), duration=0.5)
+    res = simulate(c, design, t_final=1.0, reference=man)
+    cl = closed_loop(c, design)
+    resp = control.forced_response(cl, T=res.t, U=res.reference.T)
+    y = resp.outputs[list(cl.output_labels).index("tip_deflection2")]
+    np.testing.assert_allclose(res.output("tip_deflection2"), y, atol=1e-12)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("which", ["pd", "lqi"])
+def test_rest_to_rest_on_nonlinear_truth_settles(which, design, truth):
+    c = _pd() if which == "pd" else _lqi(design)
+    man = Maneuver(start=(0.0, 0.0), goal=(0.6, -0.4), duration=1.0)
+    t_final = 8.0 if which == "pd" else 4.0  # the PD baseline is slow: its kd2 is capped (see _pd)
+    res = simulate(c, truth, t_final=t_final, reference=man)
+    m = metrics(res, goal=man.goal, t_move=man.duration)
+    assert all(np.isfinite(m.settling_time)) and max(m.settling_time) < t_final
+    np.testing.assert_allclose([res.output("theta1")[-1], res.output("theta2")[-1]], man.goal, atol=0.02 * 0.6)
+    assert m.failed_steps == 0
+
+
+@pytest.mark.slow
+def test_shaped_reference_leaves_less_vibration(design, truth):
+    """ZVD on the PD loop's lightly damped closed-loop modes (rigid and flexible) cuts residual vibration."""
+    c = _pd()
+    wn, zeta = closed_loop_modes(c, design)
+    light = zeta < 0.3
+    assert np.any(wn[light] > 20.0)  # flexible modes are among them, not only the PD's rigid-body mode
+    shaper = input_shaper("zvd", omega=list(wn[light]), zeta=list(zeta[light]))
+    step = Maneuver(start=(0.0, 0.0), goal=(0.3, -0.2), duration=0.0)
+    runs = {tag: simulate(c, truth, t_final=shaper.duration + 3.0, reference=step, **kw)
+            for tag, kw in (("plain", {}), ("shaped", {"shaper": shaper}))}
+    m = {tag: metrics(r, goal=step.goal, t_move=shaper.duration) for tag, r in runs.items()}
+    assert m["shaped"].residual_vibration < 0.5 * m["plain"].residual_vibration
+    assert max(m["shaped"].overshoot) < 0.5 * max(m["plain"].overshoot)
+
+
+def test_torque_limit_is_applied_and_counted(design):
+    c = _pd()
+    step = Maneuver(start=(0.0, 0.0), goal=(1.0, 0.0), duration=0.0)
+    res = simulate(c, design, t_final=0.2, reference=step, torque_limit=2.0)
+    assert np.max(np.abs(res.u)) <= 2.0
+    assert metrics(res, goal=step.goal, t_move=0.0).torque_violations > 0
+
+
+def test_bad_input(design):
+    with pytest.raises(ValueError, match="kp"):
+        joint_pd([-1.0, 1.0], 1.0, dt=DT, n_joints=2)
+    with pytest.raises(ValueError, match="dt"):
+        joint_pd(1.0, 1.0, dt=0.0, n_joints=2)
+    with pytest.raises(ValueError, match="sensor"):
+        lqg(lqr_design(design, 1.0, 1.0, dt=DT), sensors=["strain9"])
+    with pytest.raises(ValueError, match="Q"):
+        lqr_design(design, np.eye(3), 1.0, dt=DT)
+    with pytest.raises(ValueError, match="t_final"):
+        simulate(_pd(), design, t_final=-1.0, reference=lambda t: np.zeros(2))
+    with pytest.raises(ValueError, match="duration"):
+        Maneuver(start=(0.0,), goal=(1.0,), duration=-1.0)
