@@ -270,6 +270,17 @@ def solve_one(K, L, G, m, n, out, brackets):
         j += 1
 
 
+@numba.njit(**_JIT)
+def solve_serial(K, L, G, m, n):
+    """solve_one over flattened parameter arrays, one thread (no parallel start-up cost)."""
+    P = K.shape[0]
+    out = np.empty((P, n))
+    brackets = np.empty((P, n, 2))
+    for p in range(P):
+        solve_one(K[p], L[p], G[p], m[p], n, out[p], brackets[p])
+    return out, brackets
+
+
 @numba.njit(parallel=True, **_JIT)
 def solve_many(K, L, G, m, n):
     """solve_one over flattened parameter arrays, in parallel over parameter sets."""

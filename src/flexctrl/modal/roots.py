@@ -188,7 +188,9 @@ def wave_numbers(K, Lambda=0.0, Gamma=0.0, mu=0.0, *, n_modes: int,
     Kf, Lf, Gf, mf, adm = (v.ravel() for v in (K, L, G, m, admissible))
     out = np.empty((Kf.size, n))
     if np.any(adm):
-        out[adm] = _kernels.solve_many(Kf[adm], Lf[adm], Gf[adm], mf[adm], n)[0]
+        # a parallel region costs more than solving a few parameter sets on one thread
+        solve = _kernels.solve_many if np.count_nonzero(adm) * n >= 256 else _kernels.solve_serial
+        out[adm] = solve(Kf[adm], Lf[adm], Gf[adm], mf[adm], n)[0]
     if not np.all(adm):
         warnings.warn(
             "computing wave numbers of an inadmissible tip body (Lambda*Gamma < mu**2): the roots "

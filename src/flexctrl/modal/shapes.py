@@ -41,20 +41,18 @@ __all__ = ["ModeShapes", "mode_shapes", "quadrature"]
 _SMALL = 1.0
 
 
-def _krylov(r: int, z: np.ndarray) -> np.ndarray:
-    """Krylov function of order r (S, T, U, V for r = 0..3): sum_k z^(4k+r) / (4k+r)!, |z| <= 1."""
-    term = z**r / math.factorial(r)
-    total = term.copy()
-    z4 = z**4
-    for k in range(1, 8):
-        n = 4 * k + r
-        term = term * z4 / ((n - 3) * (n - 2) * (n - 1) * n)
-        total += term
-    return total
+def _krylov_all(z: np.ndarray) -> np.ndarray:
+    """Krylov functions S, T, U, V of z (|z| <= 1): sums of z^(4k+r)/(4k+r)!, shape (4,) + z.shape."""
+    out = np.zeros((4,) + z.shape)
+    term = np.ones_like(z)
+    for k in range(36):  # z^35/35! < 1e-40 for |z| <= 1
+        out[k % 4] += term
+        term = term * z / (k + 1)
+    return out
 
 
-def _base_functions(alpha: np.ndarray, X: np.ndarray, d: int):
-    """Scaled d-th derivatives (divided by alpha^d) of three solutions of Phi^(4) = a^4 Phi.
+def _base_all(alpha: np.ndarray, X: np.ndarray) -> np.ndarray:
+    """Scaled derivatives d = 0..3 (divided by alpha^d) of three solutions of Phi^(4) = a^4 Phi.
 
     Each has Phi(0) = 0; at X = 0 their (Phi'/a, Phi''/a^2) are (1, 0), (0, 1) and (0, 0):
 
@@ -62,44 +60,55 @@ def _base_functions(alpha: np.ndarray, X: np.ndarray, d: int):
       g_c = e^{-a(1-X)} - e^{-a} (2 sin aX + e^{-aX}), all bounded on [0, 1];
     * alpha < 1: the Krylov functions T, U, V of z = aX (sums of z^(4k+r)/(4k+r)!, r = 1, 2, 3).
 
-    Returns three arrays of shape (n_modes, len(X)).
+    Returns an array of shape (4, 3, n_modes, len(X)): [derivative, function, mode, point].
     """
     a = alpha[:, None]
     z = a * X[None, :]
-    big = np.broadcast_to(alpha[:, None] >= _SMALL, z.shape)
-    zb = np.where(big, z, 0.0)
-    cz, sz = np.cos(zb), np.sin(zb)
-    cos_d = (cz, -sz, -cz, sz)[d]
-    sin_d = (sz, cz, -sz, -cz)[d]
-    em = (-1.0) ** d * np.exp(-zb)
-    ep = np.exp(-a * (1.0 - X[None, :]))
-    ea = np.exp(-a)
-    ga = sin_d
-    gb = 0.5 * (em + sin_d - cos_d)
-    gc = ep - ea * (2.0 * sin_d + em)
-    zs = np.where(big, 0.0, z)
-    # d/dz of Krylov order r is order r - 1 (mod 4)
-    ta, tb, tc = (_krylov((r - d) % 4, zs) for r in (1, 2, 3))
-    return np.where(big, ga, ta), np.where(big, gb, tb), np.where(big, gc, tc)
+    big = alpha >= _SMALL
+    out = np.empty((4, 3) + z.shape)
+    if np.any(big):
+        zb, ab = z[big], a[big]
+        cz, sz = np.cos(zb), np.sin(zb)
+        em = np.exp(-zb)
+        ep = np.exp(-ab * (1.0 - X[None, :]))
+        ea = np.exp(-ab)
+        for d, (cos_d, sin_d) in enumerate(((cz, sz), (-sz, cz), (-cz, -sz), (sz, -cz))):
+            em_d = em if d % 2 == 0 else -em
+            out[d, 0][big] = sin_d
+            out[d, 1][big] = 0.5 * (em_d + sin_d - cos_d)
+            out[d, 2][big] = ep - ea * (2.0 * sin_d + em_d)
+    if not np.all(big):
+        kr = _krylov_all(z[~big])
+        # d/dz of Krylov order r is order r - 1 (mod 4); T, U, V are orders 1, 2, 3
+        for d in range(4):
+            for i, r in enumerate((1, 2, 3)):
+                out[d, i][~big] = kr[(r - d) % 4]
+    return out
 
 
-def _basis(alpha: np.ndarray, K: float, X: np.ndarray, d: int) -> np.ndarray:
-    """Scaled derivatives of each mode's two basis functions, (n_modes, 2, len(X)).
+def _basis_all(alpha: np.ndarray, K: float, X: np.ndarray) -> np.ndarray:
+    """Scaled derivatives of each mode's two basis functions, shape (4, n_modes, 2, len(X)).
 
     F1 = (a g_a + K g_b) / (a + K) satisfies the base conditions (eqs. 13-14) exactly
     (F1 = g_b for K = inf); F2 = g_c has zero value, slope and curvature at the base. Building
     eq. 14 into the basis, rather than imposing it as a row, keeps Phi''(0) = K Phi'(0) to
     rounding even when Phi'(0) ~ 1/K is tiny.
     """
-    ga, gb, gc = _base_functions(alpha, X, d)
-    a = alpha[:, None]
+    g = _base_all(alpha, X)
+    a = alpha[None, :, None]
     if math.isinf(K):
-        f1 = gb
+        f1 = g[:, 1]
     elif K == 0.0:
-        f1 = ga  # also at the rigid mode's a = 0, whose shape is added separately
+        f1 = g[:, 0]  # also at the rigid mode's a = 0, whose shape is added separately
     else:
-        f1 = (a * ga + K * gb) / (a + K)
-    return np.stack([f1, gc], axis=1)
+        f1 = (a * g[:, 0] + K * g[:, 1]) / (a + K)
+    return np.stack([f1, g[:, 2]], axis=2)
+
+
+def _combine(coef: np.ndarray, alpha: np.ndarray, basis: np.ndarray) -> np.ndarray:
+    """Derivatives d = 0..3 of the modes from basis values: shape (4, n_modes, n_points)."""
+    vals = np.einsum("mi,dmix->dmx", coef, basis)
+    return vals * (alpha[None, :, None] ** np.arange(4)[:, None, None])
 
 
 @dataclass(frozen=True, eq=False)
@@ -143,17 +152,16 @@ class ModeShapes:
     dphi_tip: np.ndarray = field(init=False, repr=False)
     dphi_base: np.ndarray = field(init=False, repr=False)
     ddphi_base: np.ndarray = field(init=False, repr=False)
+    _values: np.ndarray | None = field(default=None, repr=False)
 
     def __post_init__(self) -> None:
         X, w = self.quadrature()
-        phi = self.evaluate(X)
-        dd = self.evaluate(X, derivative=2)
-        ends = np.array([0.0, 1.0])
-        d1 = self.evaluate(ends, derivative=1)
-        d0 = self.evaluate(ends)
-        tip, dtip = d0[:, 1], d1[:, 1]
-        dbase = d1[:, 0]
-        ddbase = self.evaluate(np.array([0.0]), derivative=2)[:, 0]
+        # one evaluation at the nodes and both ends (``mode_shapes`` passes it in)
+        v = self._values if self._values is not None else self._evaluate_all(np.concatenate([X, [0.0, 1.0]]))
+        object.__setattr__(self, "_values", None)
+        phi, dd = v[0, :, :-2], v[2, :, :-2]
+        tip, dtip = v[0, :, -1], v[1, :, -1]
+        dbase, ddbase = v[1, :, -2], v[2, :, -2]
         ipp = (phi * w) @ phi.T
         L, G, m = self.Lambda, self.Gamma, self.mu
         mass = ipp + L * np.outer(tip, tip) + G * np.outer(dtip, dtip) + m * (np.outer(dtip, tip) + np.outer(tip, dtip))
@@ -200,15 +208,16 @@ class ModeShapes:
         X = np.atleast_1d(np.asarray(X, dtype=float))
         if X.ndim != 1 or np.any(~np.isfinite(X)) or np.any(X < 0) or np.any(X > 1):
             raise ParameterError(f"X must be a 1-D array of points in [0, 1], got {X!r}")
-        vals = np.einsum("mi,mix->mx", self._coef, _basis(self.alpha, self.K, X, derivative))
-        return vals * (self.alpha[:, None] ** derivative if derivative else 1.0) + self._rigid(X, derivative)
+        return self._evaluate_all(X)[derivative]
 
-    def _rigid(self, X, d):
-        out = np.zeros((self.n_modes, X.size))
+    def _evaluate_all(self, X: np.ndarray) -> np.ndarray:
+        """Derivatives 0..3 of every mode at X, shape (4, n_modes, len(X))."""
+        vals = _combine(self._coef, self.alpha, _basis_all(self.alpha, self.K, X))
         if self.K == 0.0:
             c = 1.0 / math.sqrt(1.0 / 3.0 + self.Lambda + self.Gamma + 2.0 * self.mu)
-            out[0] = c * X if d == 0 else (c if d == 1 else 0.0)
-        return out
+            vals[0, 0] += c * X
+            vals[1, 0] += c
+        return vals
 
 
 def quadrature(alpha_max: float, n_nodes: int | None = None):
@@ -234,7 +243,7 @@ def _gauss_legendre(n_nodes: int):
 
 def _tip_matrix(alpha, K, L, G, m) -> np.ndarray:
     """Scaled 2x2 tip-condition matrices (eqs. 15-16) of each alpha in the modes' basis, (n, 2, 2)."""
-    b1 = [_basis(alpha, K, np.array([1.0]), d)[..., 0] for d in range(4)]
+    b1 = _basis_all(alpha, K, np.array([1.0]))[..., 0]
     a = alpha[:, None]
     B = np.empty((alpha.size, 2, 2))
     B[:, 0] = (b1[2] - a**3 * G * b1[1] - a**2 * m * b1[0]) / (1.0 + a**3 * G + a**2 * m)
@@ -274,14 +283,13 @@ def mode_shapes(K, Lambda=0.0, Gamma=0.0, mu=0.0, *, n_modes: int,
     if np.any(flex):
         _, _, vh = np.linalg.svd(_tip_matrix(alpha[flex], K, L, G, m))
         coef[flex] = vh[:, -1, :]
-    # Normalise (eq. 30) and fix the sign, using the unnormalised shapes.
+    # Normalise (eq. 30) and fix the sign, using the unnormalised shapes at the nodes and ends.
     X, w = quadrature(float(np.max(alpha)))
-    phi = np.einsum("mi,mix->mx", coef, _basis(alpha, K, X, 0))
-    ends = np.array([0.0, 1.0])
-    v0 = np.einsum("mi,mix->mx", coef, _basis(alpha, K, ends, 0))
-    v1 = np.einsum("mi,mix->mx", coef, _basis(alpha, K, ends, 1)) * alpha[:, None]
-    v2 = np.einsum("mi,mix->mx", coef, _basis(alpha, K, ends[:1], 2))[:, 0] * alpha**2
-    v3 = np.einsum("mi,mix->mx", coef, _basis(alpha, K, ends[:1], 3))[:, 0] * alpha**3
+    vals = _combine(coef, alpha, _basis_all(alpha, K, np.concatenate([X, [0.0, 1.0]])))
+    phi = vals[0, :, :-2]
+    v0 = vals[0, :, -2:]
+    v1 = vals[1, :, -2:]
+    v2, v3 = vals[2, :, -2], vals[3, :, -2]
     norm2 = (phi**2) @ w + L * v0[:, 1] ** 2 + G * v1[:, 1] ** 2 + 2 * m * v0[:, 1] * v1[:, 1]
     if np.any(norm2[flex] <= 0):
         raise ParameterError(
@@ -294,4 +302,11 @@ def mode_shapes(K, Lambda=0.0, Gamma=0.0, mu=0.0, *, n_modes: int,
     tiny = np.abs(key) <= 1e-10 * (np.abs(v1[:, 0]) + np.abs(v2) + np.abs(v3))
     key = np.where(tiny, v3, key)
     scale = np.where(key < 0, -scale, scale)
-    return ModeShapes(K=K, Lambda=L, Gamma=G, mu=m, alpha=alpha, _coef=coef * scale[:, None])
+    coef = coef * scale[:, None]
+    vals *= scale[None, :, None]
+    if K == 0.0:  # the rigid mode (alpha = 0): Phi = c X
+        c = 1.0 / math.sqrt(1.0 / 3.0 + L + G + 2.0 * m)
+        Xall = np.concatenate([X, [0.0, 1.0]])
+        vals[0, 0] += c * Xall
+        vals[1, 0] += c
+    return ModeShapes(K=K, Lambda=L, Gamma=G, mu=m, alpha=alpha, _coef=coef, _values=vals)

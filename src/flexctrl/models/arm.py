@@ -581,6 +581,38 @@ def _bind(f: ca.Function, p: np.ndarray, name: str, n_in: int) -> ca.Function:
                        [f.name_out(k) for k in range(f.n_out())])
 
 
+def link_parameters(link, tip: TipBody, n_modes: int):
+    """Modes of one link with tip body ``tip`` and the numbers the symbolic model takes for it.
+
+    Returns
+    -------
+    modes : ModeShapes
+    omega : numpy.ndarray, shape (n_modes,)
+        Constrained modal frequencies alpha^2 / tau [rad/s].
+    values : dict
+        Entries of the parameter vector for this link (see ``_Layout``).
+    """
+    ms = mode_shapes(*dimensionless_groups(link, tip).as_tuple(), n_modes=n_modes)
+    omega = ms.alpha**2 / link.time_scale
+    omega.setflags(write=False)
+    values = dict(
+        length=link.length, linear_density=link.linear_density, hub_inertia=link.hub_inertia,
+        hub_mass=link.hub_mass, damping_ratio=link.damping_ratio, omega=omega,
+        int_phi=ms.int_phi, int_x_phi=ms.int_x_phi, phi_tip=ms.phi_tip, dphi_tip=ms.dphi_tip,
+        dphi_base=ms.dphi_base, ddphi_base=ms.ddphi_base,
+        # symmetrise: the quadrature's rounding must not leak an antisymmetric part into T
+        int_phi_phi=0.5 * (ms.int_phi_phi + ms.int_phi_phi.T),
+    )
+    return ms, omega, values
+
+
+def global_parameters(arm: Arm) -> dict:
+    """Payload and gravity entries of the parameter vector."""
+    pl = arm.payload
+    return dict(payload_mass=pl.mass if pl else 0.0, payload_inertia=pl.inertia if pl else 0.0,
+                payload_offset=pl.offset if pl else 0.0, gravity=arm.gravity)
+
+
 def arm_dynamics(arm: Arm, *, n_modes, lumping: LumpingPolicy | None = None) -> ArmDynamics:
     """Nonlinear dynamics of the coupled planar flexible arm (DESIGN §2.3), as CasADi Functions.
 
@@ -624,25 +656,12 @@ def arm_dynamics(arm: Arm, *, n_modes, lumping: LumpingPolicy | None = None) -> 
     tips = lumped_tip_bodies(arm, lumping)
     shapes, freqs, link_values = [], [], []
     for link, tip, m in zip(arm.links, tips, modes):
-        ms = mode_shapes(*dimensionless_groups(link, tip).as_tuple(), n_modes=m)
-        omega = ms.alpha**2 / link.time_scale
-        omega.setflags(write=False)
+        ms, omega, values = link_parameters(link, tip, m)
         shapes.append(ms)
         freqs.append(omega)
-        link_values.append(dict(
-            length=link.length, linear_density=link.linear_density, hub_inertia=link.hub_inertia,
-            hub_mass=link.hub_mass, damping_ratio=link.damping_ratio, omega=omega,
-            int_phi=ms.int_phi, int_x_phi=ms.int_x_phi, phi_tip=ms.phi_tip, dphi_tip=ms.dphi_tip,
-            dphi_base=ms.dphi_base, ddphi_base=ms.ddphi_base,
-            # symmetrise: the quadrature's rounding must not leak an antisymmetric part into T
-            int_phi_phi=0.5 * (ms.int_phi_phi + ms.int_phi_phi.T),
-        ))
-    pl = arm.payload
+        link_values.append(values)
     sym = _build_symbolic(modes)
-    p = sym.layout.pack(link_values, dict(
-        payload_mass=pl.mass if pl else 0.0, payload_inertia=pl.inertia if pl else 0.0,
-        payload_offset=pl.offset if pl else 0.0, gravity=arm.gravity,
-    ))
+    p = sym.layout.pack(link_values, global_parameters(arm))
     p.setflags(write=False)
     return ArmDynamics(
         arm=arm, n_links=n, n_modes=modes, lumping=lumping, tip_bodies=tips,

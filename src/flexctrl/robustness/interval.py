@@ -1,0 +1,185 @@
+"""Stability of a sampled linear controller on truth plants, and its stability interval in stiffness.
+
+For a joint stiffness sigma, the truth plant (new roots, new modes, more modes than the design)
+is discretised at the controller's period and closed with the controller through its sensors; the
+loop is stable when the spectral radius rho(sigma) of the closed-loop matrix is below 1.
+
+:func:`stability_interval` brackets each end of the interval of stable stiffnesses around the
+nominal (geometric steps by ``growth``), then bisects in log(sigma) until the bracket is narrower
+than ``rtol`` relative. An end that is not found inside the searched range is reported as
+unbounded (``None``) with the range searched: that is all a finite search can honestly say.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..controllers.base import LinearController, sensor_rows
+from ..errors import ParameterError
+from .closed_loop import closed_loop_matrix
+from .truth import TruthPlants
+
+__all__ = ["StabilityInterval", "spectral_radius", "stability_interval"]
+
+
+def spectral_radius(controller: LinearController, plants: TruthPlants, stiffness: dict) -> float:
+    """Spectral radius of the sampled closed loop on the truth plant with ``stiffness`` {joint: sigma}."""
+    Ad, Bd, C = plants.discrete(stiffness, controller.dt)
+    rows = [plants.output_names.index(s) for s in controller.sensors]
+    return float(np.max(np.abs(np.linalg.eigvals(closed_loop_matrix(controller, Ad, Bd, C[rows])))))
+
+
+@dataclass(frozen=True, kw_only=True)
+class StabilityInterval:
+    """The interval of joint stiffness [N m/rad] over which the closed loop stays stable.
+
+    Attributes
+    ----------
+    joint : int
+        0-based joint index.
+    nominal : float
+        Design stiffness sigma_0 [N m/rad].
+    lower, upper : float or None
+        Ends of the stable interval containing the nominal; None where no end exists in the
+        searched range (``search_range``).
+    lower_evidence, upper_evidence : tuple of (float, float) or None
+        (stable stiffness just inside, unstable stiffness just outside) of each end, with
+        their relative distance <= rtol.
+    search_range : tuple of float
+        [sigma_min, sigma_max] searched.
+    rtol : float
+        Relative width of the final brackets.
+    nominal_spectral_radius : float
+        rho(sigma_0) of the closed loop at the nominal stiffness.
+    """
+
+    joint: int
+    nominal: float
+    lower: float | None
+    upper: float | None
+    lower_evidence: tuple | None
+    upper_evidence: tuple | None
+    search_range: tuple
+    rtol: float
+    nominal_spectral_radius: float
+
+    @property
+    def bounded(self) -> tuple[bool, bool]:
+        """(lower end found, upper end found)."""
+        return (self.lower is not None, self.upper is not None)
+
+    def as_dict(self) -> dict:
+        """Plain dictionary (JSON)."""
+        return dict(self.__dict__)
+
+
+def _bisect(f, stable_s: float, unstable_s: float, rtol: float):
+    """Shrink [stable, unstable] (either order) in log space until relative width <= rtol."""
+    a, b = stable_s, unstable_s
+    while abs(math.log(b / a)) > math.log1p(rtol):
+        mid = math.sqrt(a * b)
+        if f(mid):
+            a = mid
+        else:
+            b = mid
+    return a, b
+
+
+def stability_interval(controller: LinearController, arm, *, joint: int, n_modes_truth, configuration=None,
+                       search_range=(1e-3, 1e3), growth: float = 2.0, rtol: float = 1e-6,
+                       lumping=None, plants: TruthPlants | None = None) -> StabilityInterval:
+    """Stability interval in joint ``joint``'s stiffness of ``controller`` on truth plants of ``arm``.
+
+    Parameters
+    ----------
+    controller : LinearController
+        Designed once at the nominal stiffness (joint PD, LQR/LQI/LQG).
+    arm : Arm
+        Nominal arm (its ``links[joint].joint_stiffness`` is the nominal sigma_0).
+    joint : int
+        0-based joint index.
+    n_modes_truth : int or sequence of int
+        Modes per link of the truth plants.
+    configuration : array_like, optional
+        Joint angles [rad] of the linearisation (default: the controller's design point).
+    search_range : (float, float)
+        Stiffness factors (relative to sigma_0) searched, e.g. (1e-3, 1e3) for sigma_0/1000 to
+        1000 sigma_0; must contain 1.
+    growth : float
+        Geometric step of the bracketing phase, > 1.
+    rtol : float
+        Relative width of each end's final bracket.
+    plants : TruthPlants, optional
+        Reuse a factory (e.g. inside a sweep).
+
+    Returns
+    -------
+    StabilityInterval
+
+    Raises
+    ------
+    ParameterError
+        Bad joint, range not containing the nominal, or an unstable nominal loop.
+    """
+    if not isinstance(controller, LinearController):
+        raise ParameterError(f"controller must be a linear controller, got {type(controller).__name__}")
+    n = arm.n_links
+    if isinstance(joint, bool) or not isinstance(joint, (int, np.integer)) or not 0 <= joint < n:
+        raise ParameterError(f"joint must be an index in [0, {n - 1}], got {joint!r}")
+    s0 = arm.links[joint].joint_stiffness
+    if not (0 < s0 < math.inf):
+        raise ParameterError(f"the nominal joint_stiffness of joint {joint} must be finite and > 0, got {s0!r}")
+    lo_f, hi_f = (float(v) for v in search_range)
+    if not (0 < lo_f < 1 < hi_f < math.inf):
+        raise ParameterError(
+            f"search_range must be stiffness factors (lo, hi) with 0 < lo < 1 < hi (it must contain the nominal), "
+            f"got {search_range!r}"
+        )
+    if not growth > 1:
+        raise ParameterError(f"growth must be > 1, got {growth!r}")
+    if not 0 < rtol < 1:
+        raise ParameterError(f"rtol must be in (0, 1), got {rtol!r}")
+    if plants is None:
+        cfg = controller.r0 if configuration is None else configuration
+        plants = TruthPlants(arm, cfg, n_modes=n_modes_truth, lumping=lumping)
+    missing = [s for s in controller.sensors if s not in plants.output_names]
+    if missing:
+        raise ParameterError(f"the truth plant has no output(s) {missing}")
+
+    def stable(sigma):
+        return spectral_radius(controller, plants, {joint: sigma}) < 1.0
+
+    rho0 = spectral_radius(controller, plants, {joint: s0})
+    if not rho0 < 1.0:
+        raise ParameterError(
+            f"the closed loop is unstable at the nominal stiffness {s0:g} N m/rad (spectral radius {rho0:.6g}); "
+            "redesign the controller or check the truth model"
+        )
+    ends, evidence = [], []
+    for direction, limit in ((1.0 / growth, lo_f * s0), (growth, hi_f * s0)):
+        inside, s = s0, s0
+        found = None
+        while True:
+            s = s * direction
+            if (direction < 1 and s < limit) or (direction > 1 and s > limit):
+                s = limit
+            if stable(s):
+                inside = s
+                if s == limit:
+                    break
+            else:
+                found = s
+                break
+        if found is None:
+            ends.append(None)
+            evidence.append(None)
+        else:
+            a, b = _bisect(stable, inside, found, rtol)
+            ends.append(math.sqrt(a * b))
+            evidence.append((a, b))
+    return StabilityInterval(joint=int(joint), nominal=s0, lower=ends[0], upper=ends[1], lower_evidence=evidence[0],
+                             upper_evidence=evidence[1], search_range=(lo_f * s0, hi_f * s0), rtol=rtol,
+                             nominal_spectral_radius=rho0)
