@@ -2,6 +2,11 @@
 
 Sub-commands:
 
+* ``flexctrl run [DESIGN] [--out DIR] [--set key=value ...] [--quiet]``: the main job. Runs a design
+  file (the bundled two-link design by default) and writes DIR/report.md, summary.json, figures,
+  CSV tables and the resolved design.
+* ``flexctrl check DESIGN``: validation only (every problem, with its key path).
+* ``flexctrl designs``: list the bundled designs.
 * ``flexctrl modes [LINK.toml] [--n-modes N] [--out DIR]``: modal analysis of a link (the bundled
   laboratory link by default): a table of wave numbers and frequencies, and a plot of the modes.
 * ``flexctrl seed-figures [--out DIR] [--figures 2 3 ...]``: the seed's Figures 2-11 as PNG files.
@@ -137,9 +142,86 @@ def _cmd_seed_figures(args) -> int:
     return 0
 
 
+def _bundled(name: str) -> Path:
+    path = Path(str(resources.files("flexctrl").joinpath("designs", name)))
+    return path
+
+
+def _resolve_design_path(arg: str | None) -> Path:
+    if arg is None:
+        return _bundled("two_link.toml")
+    p = Path(arg)
+    if not p.exists():
+        bundled = _bundled(arg if arg.endswith(".toml") else arg + ".toml")
+        if bundled.exists():
+            return bundled
+    return p
+
+
+def _one_line(exc: Exception) -> str:
+    from .design.loader import DesignError
+
+    if isinstance(exc, DesignError):
+        return f"{exc.source}: " + "; ".join(str(p) for p in exc.problems)
+    return " ".join(str(exc).split())
+
+
+def _cmd_run(args) -> int:
+    from .design.loader import load_design
+    from .report import run_design
+
+    design = load_design(_resolve_design_path(args.design), overrides=args.set)  # validate before writing
+    out = Path(args.out)
+    summary = run_design(design, out, quiet=args.quiet, log=lambda *a: print(*a, file=sys.stderr))
+    if not args.quiet:
+        print(f"wrote {out / 'report.md'} ({summary['run_seconds']:.1f} s)")
+    return 0
+
+
+def _cmd_check(args) -> int:
+    from .design.loader import load_design
+
+    design = load_design(_resolve_design_path(args.design), overrides=args.set)
+    if not args.quiet:
+        parts = []
+        if design.arm is not None:
+            parts.append(f"{design.arm.n_links}-link arm")
+        parts += [f"{len(design.controllers)} controller(s)"] if design.controllers else []
+        parts += ["robustness study"] if design.robustness else []
+        parts += ["seed figures"] if design.seed_figures else []
+        print(f"{design.source}: valid ({', '.join(parts) or 'empty'})")
+    return 0
+
+
+def _cmd_designs(args) -> int:
+    for p in sorted(Path(str(resources.files("flexctrl").joinpath("designs"))).glob("*.toml")):
+        first = next((line[2:].strip() for line in p.read_text().splitlines() if line.startswith("# ")), "")
+        print(f"{p.stem:<20} {first}")
+    return 0
+
+
 def _parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="flexctrl", description=__doc__.split("\n\n")[0])
     sub = p.add_subparsers(dest="command", required=True, metavar="COMMAND")
+    r = sub.add_parser("run", help="run a design file and write its report (the main job)",
+                       description="Run a design (default: the bundled two-link design) and write report.md, "
+                                   "summary.json, figures and CSV tables. Exit 0 success, 1 runtime failure, "
+                                   "2 invalid design or arguments.")
+    r.add_argument("design", nargs="?", default=None,
+                   help="design TOML file, or the name of a bundled design (see `flexctrl designs`)")
+    r.add_argument("--out", default="flexctrl-out", help="output folder (default: flexctrl-out)")
+    r.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                   help="override a design key, e.g. --set maneuver.duration=2.0 --set 'controllers[0].dt=0.001'")
+    r.add_argument("--quiet", action="store_true", help="print nothing on success")
+    r.set_defaults(func=_cmd_run)
+    c = sub.add_parser("check", help="validate a design file (every problem at once)",
+                       description="Validate a design file; exit 2 listing every problem with its key path.")
+    c.add_argument("design", help="design TOML file or bundled design name")
+    c.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="override a key first")
+    c.add_argument("--quiet", action="store_true", help="print nothing on success")
+    c.set_defaults(func=_cmd_check)
+    d = sub.add_parser("designs", help="list the bundled designs", description="List the bundled design files.")
+    d.set_defaults(func=_cmd_designs)
     m = sub.add_parser("modes", help="modal analysis of one link (bundled lab link by default)",
                        description="Certified wave numbers, frequencies and eq. 30 mode shapes of a link.")
     m.add_argument("link", nargs="?", default=None, help="link TOML file ([link], [payload], [modes])")
@@ -163,8 +245,8 @@ def main(argv: list[str] | None = None) -> int:
     args = _parser().parse_args(argv)
     try:
         return args.func(args)
-    except ValueError as exc:  # ParameterError and every other invalid-input error
-        print(f"flexctrl: error: {exc}", file=sys.stderr)
+    except ValueError as exc:  # ParameterError, DesignError and every other invalid-input error
+        print(f"flexctrl: error: {_one_line(exc)}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
         print("flexctrl: interrupted", file=sys.stderr)

@@ -1,0 +1,320 @@
+"""Load a design file into the same validated objects the Python API uses, reporting every problem.
+
+:func:`load_design` parses TOML with ``tomllib``, applies ``--set key=value`` overrides, checks the
+schema (:mod:`.schema`) and then the cross-key rules (mode counts per link, sizes of angle and
+gain lists, sensors that exist, a robustness range that contains the nominal, feasible torque
+limits), and raises one :class:`DesignError` listing all of them, each with its key path.
+Nothing is written anywhere: validation comes before any output.
+"""
+
+from __future__ import annotations
+
+import copy
+import math
+import tomllib
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from ..errors import ParameterError
+from ..models.lumping import LumpingPolicy
+from ..params import Arm, Link, Payload
+from ..simulate import Maneuver
+from .schema import SCHEMA, Field, Problem, Section, Table, validate
+
+__all__ = ["Design", "ControllerSpec", "RobustnessSpec", "DesignError", "load_design", "apply_overrides",
+           "resolved"]
+
+
+class DesignError(ParameterError):
+    """A design file with problems; ``problems`` lists them (each has ``path`` and ``message``)."""
+
+    def __init__(self, source: str, problems: list[Problem]):
+        self.source = source
+        self.problems = problems
+        lines = "\n".join(f"  {p}" for p in problems)
+        super().__init__(f"{source}: {len(problems)} problem(s)\n{lines}")
+
+
+@dataclass(frozen=True, kw_only=True)
+class ControllerSpec:
+    """One ``[[controllers]]`` entry, validated (see docs/design-files.md for the keys)."""
+
+    name: str
+    type: str
+    dt: float
+    options: dict
+
+
+@dataclass(frozen=True, kw_only=True)
+class RobustnessSpec:
+    """The ``[robustness]`` section, validated; ``joint`` is 0-based here (1-based in files)."""
+
+    joint: int
+    kind: str
+    range: tuple
+    samples: int
+    distribution: str
+    spread: float
+    seed: int
+    executor: str
+    workers: int
+    simulate: bool
+    interval: bool
+
+
+@dataclass(frozen=True, kw_only=True, eq=False)
+class Design:
+    """A validated design: flexctrl objects plus the resolved key-value tree (defaults filled in)."""
+
+    name: str
+    arm: Arm | None
+    design_modes: tuple | None
+    truth_modes: tuple | None
+    configuration: tuple | None
+    lumping: LumpingPolicy | None
+    truth: str
+    controllers: tuple
+    maneuver: Maneuver | None
+    t_final: float | None
+    torque_limit: tuple | None
+    robustness: RobustnessSpec | None
+    seed_figures: dict | None
+    source: str
+    data: dict = field(repr=False)
+
+
+def apply_overrides(data: dict, overrides) -> list[Problem]:
+    """Apply ``key.path=value`` strings in place (value in TOML syntax; ``controllers[1].dt=0.001``)."""
+    problems = []
+    for item in overrides or ():
+        if "=" not in item:
+            problems.append(Problem("--set", f"expected key=value, got {item!r}"))
+            continue
+        key, text = item.split("=", 1)
+        key = key.strip()
+        try:
+            value = tomllib.loads(f"v = {text.strip()}")["v"]
+        except tomllib.TOMLDecodeError:
+            value = text.strip()  # a bare word is a string
+        node = data
+        parts = key.replace("]", "").replace("[", ".").split(".")
+        try:
+            for part in parts[:-1]:
+                node = node[int(part)] if isinstance(node, list) else node.setdefault(part, {})
+            last = parts[-1]
+            if isinstance(node, list):
+                node[int(last)] = value
+            else:
+                node[last] = value
+        except (KeyError, IndexError, ValueError, TypeError):
+            problems.append(Problem(key, f"--set cannot reach this key in the design ({item!r})"))
+    return problems
+
+
+def _fill(data: dict, node: Section) -> dict:
+    out = dict(data)
+    for key, spec in node.keys.items():
+        if isinstance(spec, Section):
+            if key in out:
+                out[key] = _fill(out[key], spec)
+        elif isinstance(spec, Table):
+            if key in out:
+                out[key] = [_fill(v, spec.item) for v in out[key]]
+        elif key not in out and spec.default is not None:
+            out[key] = copy.deepcopy(spec.default)
+    return out
+
+
+def resolved(data: dict) -> dict:
+    """The design with every default filled in (what was actually run)."""
+    return _fill(data, SCHEMA)
+
+
+def _per_link(name, value, n, problems, kind=float):
+    if isinstance(value, list):
+        if len(value) != n:
+            problems.append(Problem(name, f"expected {n} values (one per link), got {len(value)}"))
+            return None
+        return tuple(kind(v) for v in value)
+    return tuple(kind(value) for _ in range(n))
+
+
+def _output_names(n: int) -> list[str]:
+    names = []
+    for i in range(1, n + 1):
+        names += [f"theta{i}", f"theta{i}_dot", f"joint_deflection{i}", f"base_curvature{i}", f"tip_deflection{i}"]
+    return names + ["ee_x", "ee_y"]
+
+
+def _rigid_holding_torque(arm: Arm, angles) -> np.ndarray:
+    """Gravity torque of the rigid arm at absolute-summed joint angles (a feasibility estimate)."""
+    g = arm.gravity
+    n = arm.n_links
+    phi = np.cumsum(angles)
+    tau = np.zeros(n)
+    # point masses and uniform links; torque on joint i from everything beyond joint i
+    pos = [np.zeros(2)]
+    for i, link in enumerate(arm.links):
+        pos.append(pos[-1] + link.length * np.array([math.cos(phi[i]), math.sin(phi[i])]))
+    for i in range(n):
+        for k in range(i, n):
+            link = arm.links[k]
+            centre = pos[k] + 0.5 * link.length * np.array([math.cos(phi[k]), math.sin(phi[k])])
+            tau[i] += link.mass * g * (centre[0] - pos[i][0])
+            if k + 1 < n:
+                tau[i] += arm.links[k + 1].hub_mass * g * (pos[k + 1][0] - pos[i][0])
+        if arm.payload is not None:
+            tip = pos[n] + arm.payload.offset * np.array([math.cos(phi[-1]), math.sin(phi[-1])])
+            tau[i] += arm.payload.mass * g * (tip[0] - pos[i][0])
+    return tau
+
+
+def _build(data: dict, source: str, problems: list[Problem]) -> Design | None:
+    arm = None
+    n = None
+    if "arm" in data:
+        links = []
+        for i, ld in enumerate(data["arm"]["links"]):
+            try:
+                links.append(Link(**ld))
+            except (ParameterError, TypeError) as exc:
+                problems.append(Problem(f"arm.links[{i}]", str(exc)))
+        payload = None
+        if "payload" in data["arm"]:
+            try:
+                payload = Payload(**data["arm"]["payload"])
+            except (ParameterError, TypeError) as exc:
+                problems.append(Problem("arm.payload", str(exc)))
+        if len(links) == len(data["arm"]["links"]):
+            arm = Arm(links=links, payload=payload, gravity=data["arm"].get("gravity", 0.0))
+            n = arm.n_links
+    needs_arm = [k for k in ("models", "controllers", "maneuver", "robustness") if k in data]
+    if needs_arm and "arm" not in data:
+        problems.append(Problem("arm", f"missing required section (needed by {', '.join(needs_arm)})"))
+    if "controllers" in data and "maneuver" not in data:
+        problems.append(Problem("maneuver", "missing required section (the controllers need a manoeuvre)"))
+    if "robustness" in data and "controllers" not in data:
+        problems.append(Problem("controllers", "missing required section (the robustness study needs controllers)"))
+    if arm is None or n is None:
+        return None if needs_arm else Design(
+            name=data["name"], arm=None, design_modes=None, truth_modes=None, configuration=None, lumping=None,
+            truth="nonlinear", controllers=(), maneuver=None, t_final=None, torque_limit=None, robustness=None,
+            seed_figures=data.get("seed_figures"), source=source, data=data)
+    models = data.get("models", {})
+    dm = _per_link("models.design_modes", models["design_modes"], n, problems, int)
+    tm = _per_link("models.truth_modes", models["truth_modes"], n, problems, int)
+    if dm and tm and any(t < d for d, t in zip(dm, tm)):
+        problems.append(Problem("models.truth_modes", f"expected >= design_modes {list(dm)} on every link (the truth "
+                                                      f"plant has more modes than the design), got {list(tm)}"))
+    maneuver = t_final = limit = None
+    if "maneuver" in data:
+        m = data["maneuver"]
+        for key in ("start", "goal"):
+            if len(m[key]) != n:
+                problems.append(Problem(f"maneuver.{key}", f"expected {n} joint angles [rad], got {len(m[key])}"))
+        if len(m["start"]) == n and len(m["goal"]) == n:
+            maneuver = Maneuver(start=tuple(m["start"]), goal=tuple(m["goal"]), duration=m["duration"])
+            t_final = float(m["t_final"])
+            if t_final < m["duration"]:
+                problems.append(Problem("maneuver.t_final", f"expected >= duration {m['duration']} s, got {t_final}"))
+        if "torque_limit" in m:
+            limit = _per_link("maneuver.torque_limit", m["torque_limit"], n, problems)
+            if limit and arm.gravity > 0 and maneuver is not None:
+                for which in ("start", "goal"):
+                    hold = np.abs(_rigid_holding_torque(arm, getattr(maneuver, which)))
+                    if np.any(hold > np.array(limit)):
+                        problems.append(Problem("maneuver.torque_limit", f"infeasible: holding the arm at the {which} "
+                                                f"needs about {np.round(hold, 3).tolist()} N m against gravity, more "
+                                                f"than the limit {list(limit)}"))
+    cfg = models.get("configuration")
+    if cfg is not None and len(cfg) != n:
+        problems.append(Problem("models.configuration", f"expected {n} joint angles [rad], got {len(cfg)}"))
+    configuration = tuple(cfg) if cfg is not None else (maneuver.start if maneuver else tuple([0.0] * n))
+    outputs = _output_names(n)
+    ctrls = []
+    for i, c in enumerate(data.get("controllers", [])):
+        p = f"controllers[{i}]"
+        t = c["type"]
+        need = {"pd": ("kp", "kd"), "lqg": ("Q",), "lqi": ("Q",), "mpc": ("Q",), "nmpc": ("Q",)}[t]
+        for key in need:
+            if key not in c:
+                problems.append(Problem(f"{p}.{key}", f"missing (required by type {t!r})"))
+        for key in ("kp", "kd", "R", "integral_weight"):
+            if key in c and isinstance(c[key], list) and len(c[key]) != n:
+                problems.append(Problem(f"{p}.{key}", f"expected one value or {n} (one per joint), got {len(c[key])}"))
+        for key in ("Q",):
+            for name in c.get(key, {}):
+                if name not in outputs:
+                    problems.append(Problem(f"{p}.Q.{name}", f"not an output of the arm; outputs are {outputs}"))
+        for s in c.get("sensors", []):
+            if s not in outputs:
+                problems.append(Problem(f"{p}.sensors", f"{s!r} is not an output of the arm; outputs are {outputs}"))
+        if t in ("lqg", "lqi", "mpc") and "sensors" not in c:
+            c["sensors"] = [f"theta{j + 1}" for j in range(n)]
+        if t in ("mpc", "nmpc") and limit is None:
+            problems.append(Problem("maneuver.torque_limit", f"required by {p} (type {t!r}): MPC needs torque limits"))
+        if len({cc["name"] for cc in data["controllers"]}) != len(data["controllers"]) and i == 0:
+            problems.append(Problem("controllers", "controller names must be unique"))
+        options = {k: v for k, v in c.items() if k not in ("name", "type", "dt")}
+        ctrls.append(ControllerSpec(name=c["name"], type=t, dt=float(c["dt"]), options=options))
+    rob = None
+    if "robustness" in data:
+        r = data["robustness"]
+        if not 1 <= r["joint"] <= n:
+            problems.append(Problem("robustness.joint", f"expected a joint number in 1..{n}, got {r['joint']}"))
+        rng = r["range"]
+        if len(rng) != 2 or not (0 < rng[0] < 1 < rng[1] < math.inf):
+            problems.append(Problem("robustness.range", f"expected [low, high] factors with 0 < low < 1 < high (the "
+                                                        f"range must contain the nominal stiffness), got {rng}"))
+        elif 1 <= r["joint"] <= n and not (0 < arm.links[r["joint"] - 1].joint_stiffness < math.inf):
+            problems.append(Problem("robustness.joint", "the nominal joint_stiffness of this joint must be finite and "
+                                                        "> 0 to study its uncertainty"))
+        rob = RobustnessSpec(joint=r["joint"] - 1, kind=r["kind"], range=tuple(rng), samples=r["samples"],
+                             distribution=r["distribution"], spread=r["spread"], seed=r["seed"],
+                             executor=r["executor"], workers=r["workers"], simulate=r["simulate"],
+                             interval=r["interval"])
+    return Design(name=data["name"], arm=arm, design_modes=dm, truth_modes=tm, configuration=configuration,
+                  lumping=LumpingPolicy(include_first_moment=models["include_first_moment"],
+                                        configuration=configuration),
+                  truth=models["truth"], controllers=tuple(ctrls), maneuver=maneuver, t_final=t_final,
+                  torque_limit=limit, robustness=rob, seed_figures=data.get("seed_figures"), source=source, data=data)
+
+
+def load_design(path, *, overrides=None, text: str | None = None) -> Design:
+    """Read, override, validate and build a design.
+
+    Parameters
+    ----------
+    path : str or Path or None
+        The TOML file (``None`` with ``text``).
+    overrides : sequence of str
+        ``key.path=value`` strings (TOML values), applied before validation.
+    text : str, optional
+        TOML text instead of a file.
+
+    Raises
+    ------
+    DesignError
+        With every problem found (key path, value, expectation, did-you-mean).
+    """
+    source = "<text>" if path is None else str(path)
+    if text is None:
+        try:
+            text = Path(path).read_text()
+        except OSError as exc:
+            raise DesignError(source, [Problem("<file>", f"cannot read: {exc.strerror}")]) from None
+    try:
+        data = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise DesignError(source, [Problem("<file>", f"not valid TOML: {exc}")]) from None
+    problems = apply_overrides(data, overrides)
+    problems += validate(data)
+    if problems:
+        raise DesignError(source, problems)
+    data = resolved(data)
+    design = _build(data, source, problems)
+    if problems or design is None:
+        raise DesignError(source, problems)
+    return design

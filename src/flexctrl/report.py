@@ -1,0 +1,283 @@
+"""The main job: run a validated design and write its report.
+
+:func:`run_design` computes everything first (modal tables, models, controllers, closed-loop runs
+on the truth plant, robustness), then writes DIR/report.md (figures embedded), DIR/summary.json
+(every number of the report), DIR/*.png, DIR/*.csv and DIR/design.resolved.json. Each report file
+is written to a temporary name and renamed, so a crash never leaves a half-written report; only the
+robustness results file (``robustness_samples.jsonl``) grows sample by sample, which is what lets an
+interrupted run resume.
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import json
+import math
+import os
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+from .controllers.lqr import lqg, lqr_design
+from .controllers.pd import joint_pd
+from .controllers.shaping import input_shaper
+from .design.loader import ControllerSpec, Design
+from .errors import ParameterError
+from .models.arm import arm_dynamics
+from .models.linearize import coupled_model
+from .models.lumping import lumped_tip_bodies
+from .modal.roots import wave_numbers
+from .params import dimensionless_groups, wave_number_to_hz
+from .robustness.closed_loop import closed_loop_modes
+from .robustness.interval import stability_interval
+from .robustness.truth import TruthPlants
+from .simulate import metrics, simulate
+
+__all__ = ["run_design", "build_controller", "atomic_write"]
+
+
+def atomic_write(path: Path, data: bytes | str) -> None:
+    """Write ``data`` to ``path`` through a temporary file in the same folder and a rename."""
+    path = Path(path)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    try:
+        with os.fdopen(fd, "wb") as f:
+            f.write(data.encode() if isinstance(data, str) else data)
+            f.flush()
+            os.fsync(f.fileno())
+        umask = os.umask(0)
+        os.umask(umask)
+        os.chmod(tmp, 0o666 & ~umask)
+        os.replace(tmp, path)
+    except BaseException:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+        raise
+
+
+def _png(fig) -> bytes:
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png", dpi=110)
+    return buf.getvalue()
+
+
+def _jsonable(v):
+    if isinstance(v, dict):
+        return {str(k): _jsonable(w) for k, w in v.items()}
+    if isinstance(v, (list, tuple)):
+        return [_jsonable(w) for w in v]
+    if isinstance(v, (np.floating, float)):
+        v = float(v)
+        return v if math.isfinite(v) else (None if math.isnan(v) else ("inf" if v > 0 else "-inf"))
+    if isinstance(v, (np.integer,)):
+        return int(v)
+    if isinstance(v, np.ndarray):
+        return _jsonable(v.tolist())
+    if isinstance(v, complex):
+        return [v.real, v.imag]
+    return v
+
+
+def build_controller(spec: ControllerSpec, design_model, n_joints: int):
+    """The flexctrl controller a ``[[controllers]]`` entry describes, designed on ``design_model``."""
+    o = spec.options
+    if spec.type == "pd":
+        return joint_pd(o["kp"], o["kd"], dt=spec.dt, n_joints=n_joints,
+                        configuration=design_model.configuration, holding_torque=design_model.u0)
+    if spec.type in ("lqg", "lqi"):
+        d = lqr_design(design_model, o["Q"], o["R"], dt=spec.dt, integral=spec.type == "lqi",
+                       integral_weight=o.get("integral_weight", 1.0))
+        return lqg(d, sensors=o["sensors"], process_noise=o["process_noise"], measurement_noise=o["measurement_noise"])
+    if spec.type in ("mpc", "nmpc"):
+        try:
+            from .controllers import mpc as _mpc, nmpc as _nmpc  # noqa: F401
+        except ImportError as exc:  # pragma: no cover - both modules ship with flexctrl
+            raise ParameterError(f"controller type {spec.type!r} is not available: {exc}") from None
+        raise ParameterError(f"controller type {spec.type!r} is not wired into design files yet")
+    raise ParameterError(f"unknown controller type {spec.type!r}")
+
+
+def _fmt(v, digits=4):
+    if v is None:
+        return "-"
+    if isinstance(v, float):
+        if math.isnan(v):
+            return "n/a"
+        if math.isinf(v):
+            return "unbounded"
+        return f"{v:.{digits}g}"
+    return str(v)
+
+
+def _table(header, rows):
+    out = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
+    out += ["| " + " | ".join(_fmt(c) if not isinstance(c, str) else c for c in r) + " |" for r in rows]
+    return "\n".join(out)
+
+
+def _csv_bytes(header, rows) -> bytes:
+    buf = io.StringIO()
+    w = csv.writer(buf)
+    w.writerow(header)
+    w.writerows(rows)
+    return buf.getvalue().encode()
+
+
+def run_design(design: Design, out: Path, *, quiet: bool = True, log=print) -> dict:
+    """Run ``design`` and write its report into folder ``out`` (created if needed).
+
+    Returns
+    -------
+    dict
+        The summary (also written to ``out/summary.json``).
+    """
+    from . import plotting  # matplotlib only when a report is written
+    from .seed import seed_figure
+
+    say = (lambda *a: None) if quiet else log
+    t_start = time.perf_counter()
+    files: dict[str, bytes] = {}
+    md = [f"# {design.name}", "", f"Design file: `{design.source}` (resolved copy: `design.resolved.json`).", ""]
+    summary: dict = {"name": design.name, "source": design.source}
+
+    if design.seed_figures:
+        say("seed figures ...")
+        figs = []
+        md += ["## The seed's dimensionless study", ""]
+        figures = design.seed_figures["figures"]
+        figures = figures if isinstance(figures, list) else [figures]
+        for n in figures:
+            data = seed_figure(int(n), n_K=int(design.seed_figures["samples"]))
+            name = f"seed_figure_{int(n):02d}.png"
+            files[name] = _png(plotting.plot_seed_figure(data))
+            figs.append(dict(figure=int(n), link=data.link, mode=data.mode, varied=data.varied,
+                             values=list(data.values), admissible=list(data.admissible),
+                             alpha_at_K1=data.alpha[:, 0].tolist(), alpha_at_K1e4=data.alpha[:, -1].tolist()))
+            md += [f"### Figure {n}: alpha_{data.link}{data.mode} against K" +
+                   ("" if all(data.admissible) else " (dashed curve: inadmissible tip body, uncertified)"), "",
+                   f"![Figure {n}]({name})", ""]
+        summary["seed_figures"] = figs
+
+    if design.arm is not None:
+        arm = design.arm
+        n = arm.n_links
+        say("modal analysis ...")
+        tips = lumped_tip_bodies(arm, design.lumping)
+        modal_rows, modal_summary = [], []
+        for i, (link, tip, m) in enumerate(zip(arm.links, tips, design.truth_modes)):
+            g = dimensionless_groups(link, tip)
+            alpha = wave_numbers(*g.as_tuple(), n_modes=m)
+            f = wave_number_to_hz(alpha, link)
+            modal_summary.append(dict(link=i + 1, K=g.K, Lambda=g.Lambda, Gamma=g.Gamma, mu=g.mu,
+                                      alpha=alpha.tolist(), frequency_hz=f.tolist()))
+            for j in range(m):
+                modal_rows.append([str(i + 1), str(j + 1), f"{alpha[j]:.10f}", f"{f[j]:.5g}"])
+        md += ["## Links and their modes", "",
+               "Each link's modes are computed with its shaft held still and its distal structure lumped into a tip "
+               f"body (first moment {'included' if design.lumping.include_first_moment else 'dropped'}, "
+               f"configuration {[float(v) for v in design.configuration]} rad). Certified wave numbers (eq. 21) and clamped-shaft "
+               "natural frequencies:", "",
+               _table(["link", "K", "Lambda", "Gamma", "mu"],
+                      [[str(s["link"]), s["K"], s["Lambda"], s["Gamma"], s["mu"]] for s in modal_summary]), "",
+               _table(["link", "mode", "alpha", "f [Hz]"], modal_rows), ""]
+        summary["links"] = modal_summary
+
+        say("models ...")
+        design_model = coupled_model(arm, design.configuration, n_modes=design.design_modes, lumping=design.lumping)
+        truth_lin = coupled_model(arm, design.configuration, n_modes=design.truth_modes, lumping=design.lumping)
+        f_design = design_model.natural_frequencies / (2 * np.pi)
+        f_truth = truth_lin.natural_frequencies / (2 * np.pi)
+        k = min(len(f_design), 8)
+        md += ["## Coupled models", "",
+               f"Design model: {list(design.design_modes)} modes per link ({design_model.ss.nstates} states); "
+               f"truth plant: {list(design.truth_modes)} modes per link ({truth_lin.ss.nstates} states), "
+               f"{design.truth}. Undamped frequencies of the linearised arm at the operating point:", "",
+               _table(["#", "design [Hz]", "truth [Hz]"], [[str(j + 1), f_design[j], f_truth[j]] for j in range(k)]),
+               ""]
+        summary["models"] = dict(design_frequencies_hz=f_design.tolist(), truth_frequencies_hz=f_truth.tolist(),
+                                 holding_torque=np.asarray(design_model.u0).tolist())
+        if design.controllers:
+            truth = arm_dynamics(arm, n_modes=design.truth_modes, lumping=design.lumping) \
+                if design.truth == "nonlinear" else truth_lin
+            man = design.maneuver
+            results, rows, ctrl_summary = {}, [], []
+            controllers = {}
+            for spec in design.controllers:
+                say(f"controller {spec.name} ...")
+                ctl = build_controller(spec, design_model, n)
+                controllers[spec.name] = ctl
+                shaper = None
+                if spec.options.get("shaper", "none") != "none":
+                    wn, zeta = closed_loop_modes(ctl, design_model)
+                    sel = zeta < spec.options["shaper_max_damping"]
+                    if not np.any(sel):
+                        raise ParameterError(f"controllers: {spec.name}: no closed-loop mode is lighter than "
+                                             f"shaper_max_damping={spec.options['shaper_max_damping']}")
+                    shaper = input_shaper(spec.options["shaper"], omega=list(wn[sel]), zeta=list(zeta[sel]))
+                t_final = design.t_final + (shaper.duration if shaper else 0.0)
+                res = simulate(ctl, truth, t_final=t_final, reference=man, shaper=shaper,
+                               torque_limit=design.torque_limit)
+                m = metrics(res, goal=man.goal, t_move=man.duration + (shaper.duration if shaper else 0.0))
+                results[spec.name] = res
+                slug = "".join(ch if ch.isalnum() else "_" for ch in spec.name.lower())
+                files[f"response_{slug}.png"] = _png(plotting.plot_response(res, title=spec.name))
+                header = ["t"] + list(res.output_names) + [f"tau{i + 1}" for i in range(n)] + \
+                         [f"r{i + 1}" for i in range(n)]
+                u = np.vstack([res.u, res.u[-1:]])
+                files[f"timeseries_{slug}.csv"] = _csv_bytes(
+                    header, np.column_stack([res.t, res.y, u, res.reference]).tolist())
+                rows.append([spec.name, spec.type + (f" + {shaper.kind}" if shaper else ""),
+                             max(m.settling_time), max(m.overshoot), m.residual_vibration, m.tip_error_rms,
+                             max(m.peak_torque), str(m.torque_violations), str(m.failed_steps)])
+                ctrl_summary.append(dict(name=spec.name, type=spec.type, dt=spec.dt,
+                                         shaper=None if shaper is None else dict(
+                                             kind=shaper.kind, times=list(shaper.times),
+                                             amplitudes=list(shaper.amplitudes)),
+                                         metrics=m.as_dict(), slug=slug))
+            md += ["## Controllers compared", "",
+                   f"Manoeuvre {[float(v) for v in man.start]} -> {[float(v) for v in man.goal]} rad in {man.duration:g} s (quintic), "
+                   f"simulated for {design.t_final:g} s (plus the shaper's delay) on the {design.truth} truth plant"
+                   + (f", torque limit {list(design.torque_limit)} N m" if design.torque_limit else "") + ".", "",
+                   _table(["controller", "type", "settling [s]", "overshoot", "residual vib. [m]", "tip error [m]",
+                           "peak torque [N m]", "limit hits", "failed steps"], rows), ""]
+            files["comparison.png"] = _png(plotting.plot_comparison(results, output=f"tip_deflection{n}"))
+            md += ["![comparison](comparison.png)", ""]
+            for c in ctrl_summary:
+                md += [f"![{c['name']}](response_{c['slug']}.png)", ""]
+            summary["controllers"] = ctrl_summary
+
+            if design.robustness is not None:
+                rb = design.robustness
+                say("robustness ...")
+                plants = TruthPlants(arm, design.configuration, n_modes=design.truth_modes, lumping=design.lumping)
+                s0 = arm.links[rb.joint].joint_stiffness
+                rob_rows, rob_summary = [], []
+                if rb.interval:
+                    for name, ctl in controllers.items():
+                        si = stability_interval(ctl, arm, joint=rb.joint, n_modes_truth=design.truth_modes,
+                                                search_range=(1e-3, 1e3), plants=plants)
+                        lo = f"{si.lower:.7g}" if si.lower is not None else f"none above {si.search_range[0]:g}"
+                        hi = f"{si.upper:.7g}" if si.upper is not None else f"none below {si.search_range[1]:g}"
+                        rob_rows.append([name, lo, f"{s0:g}", hi])
+                        rob_summary.append(dict(controller=name, **_jsonable(si.as_dict())))
+                    md += ["## Robustness against the joint stiffness", "",
+                           f"Joint {rb.joint + 1}, nominal {s0:g} N m/rad; each controller designed once at the "
+                           f"nominal and closed through its sensors on truth plants ({list(design.truth_modes)} modes "
+                           "per link, new roots and modes at every stiffness). Stable interval (ends to 1e-6 "
+                           "relative; 'none' = no end inside the searched 1e-3..1e3 x nominal):", "",
+                           _table(["controller", "lower [N m/rad]", "nominal", "upper [N m/rad]"], rob_rows), ""]
+                summary["robustness"] = dict(joint=rb.joint + 1, nominal=s0, intervals=rob_summary)
+
+    summary["run_seconds"] = time.perf_counter() - t_start
+    md += ["", f"_Generated by flexctrl in {summary['run_seconds']:.1f} s._", ""]
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    files["design.resolved.json"] = json.dumps(_jsonable(design.data), indent=2).encode()
+    files["summary.json"] = json.dumps(_jsonable(summary), indent=2).encode()
+    for name, data in files.items():
+        atomic_write(out / name, data)
+    atomic_write(out / "report.md", "\n".join(md))
+    return summary
