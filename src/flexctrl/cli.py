@@ -20,12 +20,12 @@ import argparse
 import math
 import os
 import sys
-import tempfile
 import tomllib
 from importlib import resources
 from pathlib import Path
 
 from .errors import ParameterError
+from .io import atomic_write, png_bytes
 
 __all__ = ["main", "load_link_file"]
 
@@ -71,23 +71,6 @@ def load_link_file(path: str | os.PathLike | None):
     return link, payload, n_modes
 
 
-def _atomic_write(path: Path, write) -> None:
-    """Write through a temporary file in the same folder, then rename (never a half-written file)."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=path.suffix)
-    os.close(fd)
-    try:
-        write(tmp)
-        umask = os.umask(0)
-        os.umask(umask)
-        os.chmod(tmp, 0o666 & ~umask)  # mkstemp creates 0600; outputs get the usual mode
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
-
-
 def _cmd_modes(args) -> int:
     from .modal.shapes import mode_shapes
     from .params import TipBody, wave_number_to_hz, wave_number_to_rad_per_s
@@ -115,8 +98,8 @@ def _cmd_modes(args) -> int:
     table = "\n".join(lines)
     out = Path(args.out)
     fig = plot_mode_shapes(modes, length=link.length)
-    _atomic_write(out / "modes.png", lambda p: fig.savefig(p, dpi=120, format="png"))
-    _atomic_write(out / "modes.txt", lambda p: Path(p).write_text(table + "\n"))
+    atomic_write(out / "modes.png", png_bytes(fig, dpi=120))
+    atomic_write(out / "modes.txt", table + "\n")
     if not args.quiet:
         print(table)
         print(f"\nwrote {out / 'modes.txt'} and {out / 'modes.png'}")
@@ -135,7 +118,7 @@ def _cmd_seed_figures(args) -> int:
     for n in numbers:
         data = seed_figure(n, n_K=args.n_K)
         fig = plot_seed_figure(data)
-        _atomic_write(out / f"seed_figure_{n:02d}.png", lambda p: fig.savefig(p, dpi=120, format="png"))
+        atomic_write(out / f"seed_figure_{n:02d}.png", png_bytes(fig, dpi=120))
         if not args.quiet:
             note = "" if all(data.admissible) else "  (includes an inadmissible, uncertified curve)"
             print(f"Figure {n}: {out / f'seed_figure_{n:02d}.png'}{note}")

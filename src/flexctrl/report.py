@@ -11,11 +11,9 @@ interrupted run resume.
 from __future__ import annotations
 
 import csv
-import io
+import io as _io
 import json
 import math
-import os
-import tempfile
 import time
 from pathlib import Path
 
@@ -26,6 +24,8 @@ from .controllers.pd import joint_pd
 from .controllers.shaping import input_shaper
 from .design.loader import ControllerSpec, Design
 from .errors import ParameterError
+from .io import atomic_write
+from .io import png_bytes as _png
 from .models.arm import arm_dynamics
 from .models.linearize import coupled_model
 from .models.lumping import lumped_tip_bodies
@@ -36,32 +36,7 @@ from .robustness.interval import stability_interval
 from .robustness.truth import TruthPlants
 from .simulate import metrics, simulate
 
-__all__ = ["run_design", "build_controller", "atomic_write"]
-
-
-def atomic_write(path: Path, data: bytes | str) -> None:
-    """Write ``data`` to ``path`` through a temporary file in the same folder and a rename."""
-    path = Path(path)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "wb") as f:
-            f.write(data.encode() if isinstance(data, str) else data)
-            f.flush()
-            os.fsync(f.fileno())
-        umask = os.umask(0)
-        os.umask(umask)
-        os.chmod(tmp, 0o666 & ~umask)
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
-
-
-def _png(fig) -> bytes:
-    buf = io.BytesIO()
-    fig.savefig(buf, format="png", dpi=110)
-    return buf.getvalue()
+__all__ = ["run_design", "build_controller"]
 
 
 def _jsonable(v):
@@ -119,7 +94,7 @@ def _table(header, rows):
 
 
 def _csv_bytes(header, rows) -> bytes:
-    buf = io.StringIO()
+    buf = _io.StringIO()
     w = csv.writer(buf)
     w.writerow(header)
     w.writerows(rows)

@@ -49,16 +49,24 @@ Kinds (:func:`input_shaper`)
     about 3e-3 in the amplitudes and 2.5e-2 T_d in the times for :math:`\zeta \le 0.3`
     (the fit fixes :math:`t_3 = T_d` and does not put the hump maximum exactly at the design
     frequency). With damping an EI-family design only exists up to a damping ratio that
-    depends on the kind and ``vtol`` (for ``vtol=0.05`` about 0.69 for ``"ei"``, 0.45 for
-    ``"ei2"``, 0.28 for ``"ei3"``): its highest zero-vibration frequency moves to infinity.
-    Beyond it :func:`input_shaper` raises :class:`~flexctrl.errors.ParameterError`.
+    depends on the kind and ``vtol`` (for ``vtol=0.05`` about 0.686 for ``"ei"``, 0.445 for
+    ``"ei2"``, 0.276 for ``"ei3"``; smaller for larger ``vtol``): the solution branch either
+    sends its highest zero-vibration frequency to infinity (EI, two-hump EI) or folds back
+    (three-hump EI). Beyond it :func:`input_shaper` raises
+    :class:`~flexctrl.errors.ParameterError` stating the admissible range.
 ``"si"``
     Specified insensitivity (Singhose, Seering & Singer 1996): the shortest shaper with
     non-negative amplitudes whose residual vibration stays :math:`\le` ``vtol`` over a given
-    band. Designed numerically: linear programs in the amplitudes on a uniform time grid
-    (cutting planes for the constraint :math:`|\cdot| \le V_{tol}` on a dense frequency grid),
-    the shortest feasible grid length found by bisection, then the impulse times and amplitudes
-    are polished as continuous variables with SLSQP (kept only if it verifies on a finer grid).
+    band. Designed numerically: feasibility linear programs in the amplitudes on a uniform
+    time grid (1/16 of the shortest damped period; the disc :math:`|Z| \le V_{tol}` replaced by
+    an inscribed 24-gon on a frequency grid, plus any violated points of a 6001-point check
+    grid per band), the shortest feasible grid found by bisection; adjacent impulses are then
+    merged and times and amplitudes polished as continuous variables with SLSQP (minimum
+    duration subject to :math:`V \le V_{tol}` on an exchange set of frequencies), kept only if it
+    verifies on the check grid. The result is a local optimum of duration (verified not longer
+    than the EI-family shaper covering the same band in the tests) with few impulses; typical
+    designs take 0.2-2 s, very wide bands (insensitivity > 1.2) up to ~15 s. Designs are cached
+    per (nondimensional band, damping, ``vtol``).
 
 Several modes
 -------------
@@ -852,7 +860,7 @@ def _ei_solve_at(x0: np.ndarray, kind: str, beta: float, vtol: float) -> np.ndar
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", RuntimeWarning)
         sol = root(_ei_residual, x0, args=(kind, beta, vtol), method="hybr",
-                   options={"xtol": 1e-14})
+                   options={"xtol": 1e-14, "maxfev": 40 * (x0.size + 1)})
     if not np.all(np.isfinite(sol.x)):
         return None
     if np.max(np.abs(_ei_residual(sol.x, kind, beta, vtol))) > 1e-10:
@@ -881,25 +889,28 @@ def _ei_design(kind: str, zeta: float, vtol: float) -> np.ndarray:
     while b != beta:
         bn = b + direction * min(step, abs(beta - b))
         xn = _ei_solve_at(x, kind, bn, vtol)
-        if xn is not None:
+        # accept only small moves along the branch (Newton near a fold can jump elsewhere)
+        if xn is not None and np.max(np.abs(xn - x)) <= 0.05 * max(1.0, float(np.max(x))):
             b, x = bn, xn
             path.append((b, x))
             step = min(step * 1.5, 0.5)
             continue
         step /= 2.0
-        if step < 1e-7:
+        if step < 1e-5:
             zeta_last = b / math.sqrt(1.0 + b * b)
             n, _, h, _ = _EI_SPEC[kind]
             r_z = _ei_unpack(x, n, h)[3]
-            if direction > 0 and (np.max(r_z) > 5.0 or np.min(x[:n]) < 0.02):
+            if direction > 0:
+                why = ("its highest zero-vibration frequency runs off to infinity"
+                       if np.max(r_z) > 20.0 else "the solution branch folds back")
                 raise ParameterError(
                     f"zeta={zeta!r} is too large for an {kind!r} shaper with vtol={vtol!r}: the "
-                    f"design stops existing near zeta={zeta_last:.4f} (its highest zero-"
-                    f"vibration frequency moves to infinity). Admissible: 0 <= zeta < "
-                    f"{zeta_last:.4f} for this vtol; use 'zvd'/'zvdd', a larger vtol or 'si' "
-                    f"with a band for more heavily damped modes"
+                    f"exact solution of the EI conditions stops existing near zeta="
+                    f"{zeta_last:.4f} ({why}). Admissible: 0 <= zeta < {zeta_last:.4f} for "
+                    f"this kind and vtol; use 'zvd'/'zvdd', a smaller vtol or 'si' with a band "
+                    f"for more heavily damped modes"
                 )
-            raise SolverError(
+            raise SolverError(  # pragma: no cover - the cached branch is smooth below
                 f"continuation of the {kind!r} design in damping stalled at zeta="
                 f"{zeta_last:.6f} (target zeta={zeta!r}, vtol={vtol!r})"
             )
@@ -991,46 +1002,43 @@ def _cluster(theta: np.ndarray, amps: np.ndarray, gap: float) -> tuple[np.ndarra
 
 def _band_lp(theta: np.ndarray, bands: list[tuple[float, float, float]], vtol: float,
              r_check: np.ndarray, z_check: np.ndarray) -> np.ndarray | None:
-    """Feasibility LP in the amplitudes on fixed impulse times ``theta`` (ascending, 0 first).
+    r"""Feasibility LP in the amplitudes on fixed impulse times ``theta`` (ascending, 0 first).
 
     Constraints: A >= 0, sum A = 1, the last amplitude >= 1e-6 (so the decay reference
-    :math:`t_N` is ``theta[-1]``) and :math:`|Z(r)| \le V_{tol}` on the check frequencies.
-    The disc constraint is handled by cutting planes: a circumscribed 12-gon on a grid of 16
-    points per period of the highest harmonic, then the tangent cut at every local maximum
-    of :math:`|Z|` above :math:`(1 - 10^{-4}) V_{tol}` until :math:`\max |Z| \le V_{tol}`.
-    Every cut is implied by the disc, so an infeasible LP proves infeasibility.
-    Returns the amplitudes or None.
+    :math:`t_N` is ``theta[-1]``) and :math:`|Z(r)| \le V_{tol}`, with the disc replaced by
+    the inscribed regular 24-gon (conservative by at most 0.86 %, removed again by the
+    polishing step) on a grid of 16 points per period of the highest harmonic; check
+    frequencies where the solution still exceeds ``vtol`` get their 24-gon too and the LP is
+    solved again. All constraints are inner approximations, so a returned solution is
+    feasible; None means the (slightly conservative) LP is infeasible or not verified within
+    20 rounds (the caller then treats the grid as infeasible, which only lengthens it).
     """
     n = theta.size
     per_band = [max(30, int(math.ceil(16 * (hi - lo) * theta[-1] / _TWO_PI)))
                 for lo, hi, _ in bands]
     r_grid = np.concatenate([np.linspace(lo, hi, k) for (lo, hi, _), k in zip(bands, per_band)])
     z_grid = np.concatenate([np.full(k, z) for (_, _, z), k in zip(bands, per_band)])
-    n_dir = 12
+    n_dir = 24
     phis = np.exp(-1j * np.arange(n_dir) * (_TWO_PI / n_dir))
-    target = vtol * (1.0 - 1e-4)
+    bound = vtol * math.cos(math.pi / n_dir) * (1.0 - 1e-4)
     e_check = _kernel(theta, r_check, z_check)
     a_ub = np.real(phis[:, None, None] * _kernel(theta, r_grid, z_grid)[None]).reshape(-1, n)
-    for _ in range(60):
-        res = linprog(np.zeros(n), A_ub=a_ub, b_ub=np.full(a_ub.shape[0], target),
+    for _ in range(20):
+        res = linprog(np.zeros(n), A_ub=a_ub, b_ub=np.full(a_ub.shape[0], bound),
                       A_eq=np.ones((1, n)), b_eq=[1.0],
                       bounds=[(0.0, None)] * (n - 1) + [(1e-6, None)], method="highs")
         if res.status != 0:
             return None
         amps = np.clip(res.x, 0.0, None)
         amps /= amps.sum()
-        zc = e_check @ amps
-        mag = np.abs(zc)
+        mag = np.abs(e_check @ amps)
         if np.max(mag) <= vtol * (1.0 - 1e-6):
             return amps
-        over = mag > target
+        over = mag > vtol * (1.0 - 1e-6)
         peak = over & (mag >= np.roll(mag, 1)) & (mag >= np.roll(mag, -1))
-        bad = np.nonzero(peak)[0]
-        if bad.size == 0:
-            bad = np.nonzero(over)[0]
-        u = np.conj(zc[bad] / mag[bad])
-        a_ub = np.vstack([a_ub, np.real(u[:, None] * e_check[bad])])
-    return None  # pragma: no cover - cutting planes converge long before
+        bad = np.nonzero(peak if np.any(peak) else over)[0]
+        a_ub = np.vstack([a_ub, np.real(phis[:, None, None] * e_check[bad][None]).reshape(-1, n)])
+    return None
 
 
 def _band_design(bands: list[tuple[float, float, float]],
@@ -1039,13 +1047,13 @@ def _band_design(bands: list[tuple[float, float, float]],
 
     1. Uniform time grid of 1/16 of the shortest damped period; the shortest feasible grid
        (LP :func:`_band_lp`) is found by doubling and bisection.
-    2. Refinement: a grid 8x finer in windows of +-1 coarse step around the impulses found,
-       and bisection on the (continuous) duration, twice.
-    3. Coincident impulses are merged (amplitudes re-solved by LP) and SLSQP polishes times
-       and amplitudes as continuous variables; every candidate is verified on a 6001-point
-       grid per band and the shortest verified one is kept.
+    2. Clusters of adjacent impulses are merged (amplitudes re-solved by LP) and SLSQP
+       (:func:`_band_polish`) minimises the duration over continuous times and amplitudes.
+    3. Only if that fails: the grid is refined 8x around the impulses found, the duration
+       bisected as a continuous variable, and the polish repeated.
 
-    Returns nondimensional theta (ascending, theta[0] = 0), amplitudes and info.
+    Every candidate is verified on a 6001-point grid per band; the shortest verified one is
+    kept. Returns nondimensional theta (ascending, theta[0] = 0), amplitudes and info.
     """
     n_fine, n_check = 400, 6001
     r_fine = np.concatenate([np.linspace(lo, hi, n_fine) for lo, hi, _ in bands])
@@ -1088,31 +1096,6 @@ def _band_design(bands: list[tuple[float, float, float]],
     keep[-1] = True
     theta, amps = theta[keep] - theta[keep][0], amps[keep] / amps[keep].sum()
 
-    # 2. local refinement of the grid around the support, bisection on the duration
-    step = dth
-    for _ in range(2):
-        h = step / 8.0
-        support = theta[amps > 1e-9]
-        offsets = np.arange(-8, 9) * h
-        base = np.unique(np.round(np.concatenate([support[:, None] + offsets[None, :]]).ravel()
-                                  / h) * h)
-        base = base[base >= 0.0]
-        t_hi, t_lo = float(theta[-1]), max(float(theta[-1]) - 2.0 * step, 0.0)
-        best_grid = (theta, amps)
-        for _ in range(8):
-            t_mid = 0.5 * (t_lo + t_hi)
-            grid = np.unique(np.concatenate([[0.0], base[base < t_mid - 0.5 * h], [t_mid]]))
-            a_mid = _band_lp(grid, bands, vtol, r_check, z_check)
-            if a_mid is None:
-                t_lo = t_mid
-            else:
-                t_hi, best_grid = t_mid, (grid, a_mid)
-        theta, amps = best_grid
-        keep = amps > 1e-10
-        keep[-1] = True
-        theta, amps = theta[keep] - theta[keep][0], amps[keep] / amps[keep].sum()
-        step = h
-
     def verified(th: np.ndarray, a: np.ndarray) -> bool:
         return bool(th.size >= 1 and th[0] == 0.0 and np.all(a >= 0)
                     and np.all(np.diff(th) > 0)
@@ -1122,18 +1105,49 @@ def _band_design(bands: list[tuple[float, float, float]],
         raise SolverError(
             f"the LP shaper failed verification on the check grid (max V = "
             f"{np.max(np.abs(_kernel(theta, r_check, z_check) @ amps))!r}, vtol = {vtol!r})")
-    best = (theta, amps, "LP on a refined time grid (cutting planes, bisection on duration)")
-    # 3. merge clusters of adjacent grid impulses, re-solve the amplitudes, polish
-    th_m, _ = _cluster(theta, amps, 1.5 * step)
-    a_m = _band_lp(th_m, bands, vtol, r_check, z_check) if th_m.size > 1 else None
-    start = (th_m, a_m) if a_m is not None and verified(th_m, a_m) else (theta, amps)
-    if a_m is not None and th_m[-1] <= best[0][-1] and verified(th_m, a_m):
-        best = (th_m, a_m, best[2] + ", coincident impulses merged")
-    if start[0].size <= 16:
-        polished = _band_polish(start[0], start[1], r_fine, z_fine, seg, r_check, z_check,
-                                vtol, gap=1.5 * step)
-        if polished is not None and verified(*polished) and polished[0][-1] <= best[0][-1]:
-            best = (polished[0], polished[1], "LP on a time grid, polished with SLSQP")
+    best = (theta, amps, "LP on a uniform time grid")
+
+    def polish(th: np.ndarray, a: np.ndarray, step: float, label: str) -> None:
+        nonlocal best
+        th_m, _ = _cluster(th, a, 1.5 * step)
+        a_m = _band_lp(th_m, bands, vtol, r_check, z_check) if th_m.size > 1 else None
+        start = (th_m, a_m) if a_m is not None and verified(th_m, a_m) else (th, a)
+        if start[0][-1] < best[0][-1]:
+            best = (start[0], start[1], label)
+        if start[0].size > 16:
+            return
+        out = _band_polish(start[0], start[1], r_fine, z_fine, seg, r_check, z_check, vtol,
+                           gap=1.5 * step)
+        if out is not None and verified(*out) and out[0][-1] <= best[0][-1]:
+            best = (out[0], out[1], label + ", polished with SLSQP")
+
+    polish(theta, amps, dth, "LP on a uniform time grid")
+    if best[2].endswith("SLSQP"):
+        info = {"solution": best[2], "lp_duration_nondim": lp_duration}
+        return best[0], best[1], info
+    # 2. the polish failed: refine the grid locally around the support (8x finer, +-1 coarse
+    #    step), bisect on the continuous duration, and polish again
+    h = dth / 8.0
+    support = theta[amps > 1e-9]
+    base = np.unique(np.round((support[:, None] + np.arange(-8, 9)[None, :] * h).ravel() / h) * h)
+    base = base[base >= 0.0]
+    t_hi, t_lo = float(theta[-1]), max(float(theta[-1]) - 2.0 * dth, 0.0)
+    best_grid = (theta, amps)
+    for _ in range(6):
+        t_mid = 0.5 * (t_lo + t_hi)
+        grid = np.unique(np.concatenate([[0.0], base[base < t_mid - 0.5 * h], [t_mid]]))
+        a_mid = _band_lp(grid, bands, vtol, r_check, z_check)
+        if a_mid is None:
+            t_lo = t_mid
+        else:
+            t_hi, best_grid = t_mid, (grid, a_mid)
+    theta, amps = best_grid
+    keep = amps > 1e-10
+    keep[-1] = True
+    theta, amps = theta[keep] - theta[keep][0], amps[keep] / amps[keep].sum()
+    if verified(theta, amps) and theta[-1] < best[0][-1]:
+        best = (theta, amps, "LP on a locally refined time grid")
+    polish(theta, amps, h, "LP on a locally refined time grid")
     info = {"solution": best[2], "lp_duration_nondim": lp_duration}
     return best[0], best[1], info
 
@@ -1266,10 +1280,9 @@ def _zero_design(modes: list[tuple[float, float]], order: int,
         else:
             n_hi, amps_hi = mid, amps
     theta_grid = np.arange(n_hi + 1) * dth
-    keep = amps_hi > 1e-12
-    keep[0] = True
 
     def project(theta: np.ndarray, a: np.ndarray) -> np.ndarray:
+        """Minimum-norm correction of the amplitudes onto the equality constraints."""
         mat = rows(theta)
         b = np.zeros(mat.shape[0])
         b[0] = 1.0
@@ -1283,12 +1296,18 @@ def _zero_design(modes: list[tuple[float, float]], order: int,
         b[0] = 1.0
         return float(np.max(np.abs(mat @ a - b)))
 
-    th_lp = theta_grid[keep]
-    a_lp = project(th_lp - th_lp[0], amps_hi[keep])
-    th_lp = th_lp - th_lp[0]
-    best = (th_lp, a_lp, "linear programming on a time grid, amplitudes projected")
+    th_lp, a_lp = theta_grid, amps_hi
+    for _ in range(5):  # drop vanishing impulses, project, repeat if any went negative
+        keep = a_lp > 1e-9
+        th_lp, a_lp = th_lp[keep] - th_lp[keep][0], a_lp[keep]
+        a_lp = project(th_lp, a_lp)
+        if np.all(a_lp > 0):
+            break
     if not (np.all(a_lp > 0) and residual(th_lp, a_lp) < 1e-11):  # pragma: no cover
-        raise SolverError("simultaneous design: LP solution failed verification")
+        raise SolverError(
+            f"simultaneous design: the LP solution failed verification (min amplitude "
+            f"{np.min(a_lp)!r}, constraint residual {residual(th_lp, a_lp)!r})")
+    best = (th_lp, a_lp, "linear programming on a time grid, amplitudes projected")
     # polish continuous times with SLSQP (equality constraints, minimum duration)
     th0, a0 = _cluster(th_lp, a_lp, 0.05 * _TWO_PI / r_top)
     m = th0.size
@@ -1434,16 +1453,23 @@ def _single(kind: str, omega: float, zeta: float,
 
 def _si_arrays(bands_abs: list[tuple[float, float, float]], omega_ref: float,
                vtol: float) -> tuple[np.ndarray, np.ndarray, dict[str, Any]]:
-    key = (tuple((lo / omega_ref, hi / omega_ref, z) for lo, hi, z in bands_abs), vtol)
+    # nondimensional key, rounded so that omega * (1 -+ I/2) / omega hits the cache
+    key = (tuple((_round12(lo / omega_ref), _round12(hi / omega_ref), z)
+                 for lo, hi, z in bands_abs), vtol)
     if key not in _SI_CACHE:
         _SI_CACHE[key] = _band_design(list(key[0]), vtol)
     theta, amps, info = _SI_CACHE[key]
     info = dict(info)
+    info["grid_lp_duration"] = info.pop("lp_duration_nondim") / omega_ref
     info["bands"] = tuple((lo, hi) for lo, hi, _ in bands_abs)
     return theta / omega_ref, amps, info
 
 
 _SI_CACHE: dict[Any, tuple[np.ndarray, np.ndarray, dict[str, Any]]] = {}
+
+
+def _round12(x: float) -> float:
+    return float(f"{x:.12g}")
 
 
 def input_shaper(kind: str, *, omega: Any, zeta: Any = 0.0, **options: Any) -> InputShaper:
@@ -1473,9 +1499,11 @@ def input_shaper(kind: str, *, omega: Any, zeta: Any = 0.0, **options: Any) -> I
     Returns
     -------
     InputShaper
-        ``design`` holds ``omega``, ``zeta``, ``options`` and the method; EI kinds add
-        ``hump_frequencies`` and ``zero_frequencies`` [rad/s]; numerical designs add
-        ``solution`` (how it was obtained).
+        ``design`` holds ``omega``, ``zeta``, ``options`` and (several modes) ``method``;
+        EI kinds add ``hump_frequencies`` and ``zero_frequencies`` [rad/s]; every design adds
+        ``solution`` (how it was obtained); LP-based designs add ``grid_lp_duration`` [s]
+        (duration of the time-grid LP solution before polishing) and SI ``bands`` [rad/s];
+        simultaneous ZV-family designs add ``convolved_duration`` [s] for comparison.
 
     Raises
     ------
@@ -1494,6 +1522,12 @@ def input_shaper(kind: str, *, omega: Any, zeta: Any = 0.0, **options: Any) -> I
     """
     k = _check_kind(kind)
     _check_options(k, options)
+    shaper = _design(k, omega, zeta, options)
+    _verify(shaper)
+    return shaper
+
+
+def _design(k: str, omega: Any, zeta: Any, options: Mapping[str, Any]) -> InputShaper:
     method = options.get("method", "convolve")
     if method not in _METHODS:
         raise ParameterError(
@@ -1535,6 +1569,7 @@ def input_shaper(kind: str, *, omega: Any, zeta: Any = 0.0, **options: Any) -> I
         conv = input_shaper(k, omega=omegas, zeta=zetas, method="convolve")
         theta, amps, info = _zero_design([(w / w_ref, z) for w, z in zip(omegas, zetas)],
                                          _ZV_ORDER[k], conv.duration * w_ref)
+        info["grid_lp_duration"] = info.pop("lp_duration_nondim") / w_ref
         info["convolved_duration"] = conv.duration
     else:
         vtol = _check_vtol(options.get("vtol", _DEFAULT_VTOL))
@@ -1549,6 +1584,44 @@ def input_shaper(kind: str, *, omega: Any, zeta: Any = 0.0, **options: Any) -> I
         theta = t_abs * w_ref
     design = {**base_design, "method": "simultaneous", **info}
     return InputShaper(theta / w_ref, amps, kind=k, design=design)
+
+
+def _verify(shaper: InputShaper) -> None:
+    r"""Check a designed shaper: positive amplitudes, unit sum, V at the design modes.
+
+    ZV family: :math:`V \le 10^{-9}` at every design mode. One-mode EI / three-hump EI:
+    :math:`|V(\omega_m) - V_{tol}| \le 10^{-9}`; two-hump EI: :math:`V(\omega_m) \le 10^{-9}`;
+    otherwise (SI, several EI modes) :math:`V \le V_{tol}` at every design mode and, for SI,
+    on the whole band. Raises SolverError on failure (a bug, not a user error).
+    """
+    a = shaper.amplitudes
+    problems = []
+    if not np.all(a > 0):
+        problems.append(f"non-positive amplitude {a.min()!r}")
+    if abs(a.sum() - 1.0) > 1e-12:
+        problems.append(f"amplitudes sum to {a.sum()!r}")
+    modes = shaper._design_modes()
+    v = np.array([shaper.residual_vibration(w, z) for w, z in modes])
+    kind = shaper.kind
+    vtol = float(shaper.design["options"].get("vtol", _DEFAULT_VTOL))
+    if kind in _ZV_ORDER:
+        if np.max(v) > 1e-9:
+            problems.append(f"V at the design modes is {v.tolist()!r}, not 0")
+    elif len(modes) == 1 and kind in ("ei", "ei3"):
+        if abs(v[0] - vtol) > 1e-9:
+            problems.append(f"V(omega) = {v[0]!r}, not vtol = {vtol!r}")
+    elif len(modes) == 1 and kind == "ei2":
+        if v[0] > 1e-9:
+            problems.append(f"V(omega) = {v[0]!r}, not 0")
+    elif np.max(v) > vtol * (1 + 1e-9):
+        problems.append(f"V at the design modes is {v.tolist()!r} > vtol = {vtol!r}")
+    if kind == "si":
+        for (lo, hi), (_, z) in zip(shaper.design.get("bands", ()), modes):
+            vb = shaper.residual_vibration(np.linspace(lo, hi, 2001), z)
+            if np.max(vb) > vtol * (1 + 1e-9):
+                problems.append(f"V = {np.max(vb)!r} > vtol on the band ({lo!r}, {hi!r})")
+    if problems:  # pragma: no cover - designs are verified as they are built
+        raise SolverError(f"the designed {kind!r} shaper failed its check: {'; '.join(problems)}")
 
 
 def _edges(shaper: InputShaper, wm: float, zm: float, vtol: float) -> tuple[float, float]:
