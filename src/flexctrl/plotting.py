@@ -96,3 +96,63 @@ def plot_comparison(results: dict, *, output: str = "tip_deflection2") -> Figure
     ax.grid(True, alpha=0.3)
     ax.legend(fontsize=8)
     return fig
+
+
+def arm_shape(dynamics, q, *, n_points: int = 30) -> list[np.ndarray]:
+    """Deformed centre lines of every link for generalised coordinates ``q`` (absolute).
+
+    Returns one (n_points, 2) array [m] per link: p_i(x) = r_i + R(phi_i) [x, w_i(x)] with
+    phi_i = sum_{k<=i} theta_k + sum_{k<i} w_k'(l_k) (DESIGN 2.3).
+    """
+    n = dynamics.n_links
+    theta = np.asarray(q[:n], float)
+    X = np.linspace(0.0, 1.0, n_points)
+    k = n
+    r = np.zeros(2)
+    phi = 0.0
+    lines = []
+    for i, (link, ms) in enumerate(zip(dynamics.arm.links, dynamics.mode_shapes)):
+        m = ms.n_modes
+        delta = np.asarray(q[k:k + m], float)
+        k += m
+        phi += theta[i]
+        w = delta @ ms.evaluate(X)
+        x = X * link.length
+        c, s = np.cos(phi), np.sin(phi)
+        pts = r + np.column_stack([c * x - s * w, s * x + c * w])
+        lines.append(pts)
+        r = pts[-1]
+        phi += float(delta @ ms.evaluate([1.0], derivative=1)[:, 0]) / link.length
+    return lines
+
+
+def animate_arm(result, dynamics, path, *, fps: int = 25, exaggeration: float = 1.0) -> None:
+    """Write a GIF of the arm moving in ``result`` (a run on the nonlinear plant ``dynamics``).
+
+    ``exaggeration`` scales the modal coordinates so that millimetre deflections are visible.
+    """
+    from matplotlib.animation import FuncAnimation, PillowWriter
+
+    nq = dynamics.n_q
+    n = dynamics.n_links
+    step = max(1, int(round(1.0 / (fps * result.dt))))
+    frames = range(0, result.t.size, step)
+    reach = sum(link.length for link in dynamics.arm.links) * 1.1
+    fig = Figure(figsize=(4.5, 4.5), layout="constrained")
+    ax = fig.add_subplot()
+    ax.set_xlim(-reach, reach)
+    ax.set_ylim(-reach, reach)
+    ax.set_aspect("equal")
+    ax.grid(True, alpha=0.3)
+    lines = [ax.plot([], [], lw=2)[0] for _ in range(n)]
+    label = ax.set_title("")
+
+    def draw(k):
+        q = np.array(result.x[k, :nq], float)
+        q[n:] *= exaggeration
+        for line, pts in zip(lines, arm_shape(dynamics, q)):
+            line.set_data(pts[:, 0], pts[:, 1])
+        label.set_text(f"t = {result.t[k]:.2f} s" + (f" (deflection x{exaggeration:g})" if exaggeration != 1 else ""))
+        return lines
+
+    FuncAnimation(fig, draw, frames=frames, blit=False).save(str(path), writer=PillowWriter(fps=fps))
