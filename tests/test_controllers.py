@@ -58,6 +58,23 @@ def test_lqr_gain_equals_python_control(design):
     assert np.all(np.abs(np.linalg.eigvals(sysd.A - sysd.B @ K)) < 1)
 
 
+@pytest.mark.parametrize("integral", [False, True])
+def test_continuous_lqr_equals_python_control_and_runs_sampled(design, integral):
+    Q = {"theta1": 100.0, "theta2": 100.0, "tip_deflection1": 10.0}
+    d = lqr_design(design, Q, 1.0, dt=DT, integral=integral, method="continuous")
+    A, B = np.asarray(design.ss.A), np.asarray(design.ss.B)
+    n_x, n = A.shape[0], B.shape[1]
+    if integral:
+        Ct = np.asarray(design.ss.C)[[0, 5]]
+        A = np.block([[A, np.zeros((n_x, n))], [-Ct, np.zeros((n, n))]])
+        B = np.vstack([B, np.zeros((n, n))])
+    K, _, _ = control.lqr(A, B, d.Q, d.R)
+    np.testing.assert_allclose(d.K, K, rtol=1e-9, atol=1e-12)
+    assert np.max(np.abs(d.poles)) < 1  # stable when sampled at 500 Hz
+    c = lqg(d, sensors=["theta1", "theta2"])
+    assert np.max(np.abs(closed_loop(c, design).poles())) < 1
+
+
 def test_output_weights_build_Q_from_named_outputs(design):
     d = lqr_design(design, {"theta1": 1.0, "theta2": 1.0, "tip_deflection2": 3.0}, 1.0, dt=DT)
     C = np.asarray(design.ss.C)

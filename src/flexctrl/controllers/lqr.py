@@ -36,7 +36,8 @@ def _weight_matrix(name, W, n, ss=None):
         w = np.array([float(v) for v in W.values()])
         if np.any(~np.isfinite(w)) or np.any(w < 0):
             raise ParameterError(f"{name} weights must be finite and >= 0, got {W!r}")
-        return C.T @ np.diag(w) @ C
+        Q = C.T @ np.diag(w) @ C
+        return (Q + Q.T) / 2  # symmetric to the bit: python-control checks it exactly
     W = np.asarray(W, dtype=float)
     if W.ndim == 0:
         W = np.full(n, float(W))
@@ -77,6 +78,8 @@ class LQRDesign:
         Sample period [s].
     integral : bool
         LQI (integral of joint-angle error) or plain LQR.
+    method : str
+        "discrete" (dlqr at dt) or "continuous" (lqr, emulated at dt).
     model : CoupledModel
         The design model.
     """
@@ -91,6 +94,7 @@ class LQRDesign:
     poles: np.ndarray
     dt: float
     integral: bool
+    method: str
     model: CoupledModel = field(repr=False)
 
 
@@ -99,7 +103,7 @@ def _theta_rows(ss, n):
 
 
 def lqr_design(model: CoupledModel, Q, R, *, dt: float, integral: bool = False,
-               integral_weight=1.0) -> LQRDesign:
+               integral_weight=1.0, method: str = "discrete") -> LQRDesign:
     """Discrete LQR (or LQI) gain on the ZOH-discretised coupled model.
 
     Parameters
@@ -117,6 +121,11 @@ def lqr_design(model: CoupledModel, Q, R, *, dt: float, integral: bool = False,
         Add integral states z_i of (r_i - theta_i) [rad s] (LQI), weighted by ``integral_weight``.
     integral_weight : float or array_like
         Diagonal weight of z in Q (LQI only).
+    method : {"discrete", "continuous"}
+        "discrete": ``control.dlqr`` on the ZOH model at dt (exact for the sampled loop).
+        "continuous": ``control.lqr`` on the continuous model (integral states z' = r - theta),
+        then implemented sampled at dt (emulation; close to the discrete design when dt is small
+        against the closed-loop time constants).
 
     Returns
     -------
@@ -146,8 +155,19 @@ def lqr_design(model: CoupledModel, Q, R, *, dt: float, integral: bool = False,
         Qa = np.block([[Qx, np.zeros((n_x, n))], [np.zeros((n, n_x)), Qz]])
     else:
         Aa, Ba, Qa = Ad, Bd, Qx
+    if method not in ("discrete", "continuous"):
+        raise ParameterError(f"method must be 'discrete' or 'continuous', got {method!r}")
     try:
-        K, _, poles = control.dlqr(Aa, Ba, Qa, Rm)
+        if method == "continuous":
+            Ac, Bc = A, B
+            if integral:
+                Ac = np.block([[A, np.zeros((n_x, n))], [-Ct, np.zeros((n, n))]])
+                Bc = np.vstack([B, np.zeros((n, n))])
+            K, _, _ = control.lqr(Ac, Bc, Qa, Rm)
+            K = np.asarray(K)
+            poles = np.linalg.eigvals(Aa - Ba @ K)  # of the sampled loop it will run as
+        else:
+            K, _, poles = control.dlqr(Aa, Ba, Qa, Rm)
     except (np.linalg.LinAlgError, ValueError) as exc:
         raise ParameterError(
             f"the discrete Riccati equation has no stabilising solution for these weights ({exc}); Q must "
@@ -155,7 +175,7 @@ def lqr_design(model: CoupledModel, Q, R, *, dt: float, integral: bool = False,
             "and, for LQI, the integral states"
         ) from None
     return LQRDesign(K=np.asarray(K), Ad=Aa, Bd=Ba, Q=Qa, R=Rm, Nx=Nx, Nu=Nu, poles=np.asarray(poles), dt=float(dt),
-                     integral=bool(integral), model=model)
+                     integral=bool(integral), method=method, model=model)
 
 
 def lqg(design: LQRDesign, *, sensors, process_noise=1e-2, measurement_noise=1e-6,
