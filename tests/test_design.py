@@ -116,3 +116,38 @@ def test_run_bundled_design_writes_a_report(name, tmp_path):
         assert (out / "timeseries_pd.csv").read_text().startswith("t,theta1,")
     else:
         assert len(summary["seed_figures"]) == 10
+
+
+@pytest.mark.slow
+def test_killed_run_resumes_its_robustness_study(tmp_path):
+    """SIGKILL during the Monte Carlo, run again with the same --out: same table, nothing computed twice."""
+    import os
+    import signal
+    import time
+
+    args = ["monte_carlo", "--quiet", "--set", "robustness.samples=30", "--set", "robustness.simulate=true",
+            "--set", "robustness.interval=false"]
+    env = {**os.environ, "MPLBACKEND": "Agg"}
+    cmd = [sys.executable, "-m", "flexctrl.cli", "run"]
+    killed = tmp_path / "killed"
+    rows = killed / "robustness_lqi.jsonl"
+    proc = subprocess.Popen(cmd + args + ["--out", str(killed)], env=env, stdout=subprocess.DEVNULL,
+                            stderr=subprocess.DEVNULL)
+    deadline = time.monotonic() + 240
+    while time.monotonic() < deadline and proc.poll() is None:
+        if rows.exists() and len(rows.read_bytes().splitlines()) >= 6:  # header + some samples
+            break
+        time.sleep(0.05)
+    assert proc.poll() is None, "the run finished before it could be killed"
+    proc.send_signal(signal.SIGKILL)
+    proc.wait()
+    n_before = len(rows.read_bytes().splitlines())
+    assert not (killed / "report.md").exists()
+    assert subprocess.run(cmd + args + ["--out", str(killed)], env=env).returncode == 0
+    clean = tmp_path / "clean"
+    assert subprocess.run(cmd + args + ["--out", str(clean)], env=env).returncode == 0
+    assert (killed / "robustness_lqi.csv").read_text() == (clean / "robustness_lqi.csv").read_text()
+    study = json.loads((killed / "summary.json").read_text())["robustness"]["studies"][0]
+    assert study["n_resumed"] >= n_before - 2 and study["n_resumed"] + study["n_computed"] == 30
+    strip = lambda p: [ln for ln in p.read_text().splitlines() if not ln.startswith("_Generated")]  # noqa: E731
+    assert strip(killed / "report.md") == strip(clean / "report.md")

@@ -154,6 +154,10 @@ def _cmd_run(args) -> int:
     from .report import run_design
 
     design = load_design(_resolve_design_path(args.design), overrides=args.set)  # validate before writing
+    if design.robustness is not None and not args.quiet:
+        import dataclasses
+
+        design = dataclasses.replace(design, robustness=dataclasses.replace(design.robustness, progress=True))
     out = Path(args.out)
     summary = run_design(design, out, quiet=args.quiet, log=lambda *a: print(*a, file=sys.stderr))
     if not args.quiet:

@@ -101,6 +101,85 @@ def _csv_bytes(header, rows) -> bytes:
     return buf.getvalue().encode()
 
 
+def _executor(rb):
+    """The executor a design's robustness section names, and a function that shuts it down."""
+    if rb.executor == "serial":
+        return None, lambda: None
+    if rb.executor == "process":
+        from .robustness.sweeps import process_pool
+
+        pool = process_pool(rb.workers)
+        return pool, lambda: pool.shutdown()
+    from dask.distributed import Client, LocalCluster
+
+    cluster = LocalCluster(n_workers=rb.workers, threads_per_worker=1, processes=True, dashboard_address=None)
+    client = Client(cluster)
+
+    def close():
+        client.close()
+        cluster.close()
+
+    return client.get_executor(), close
+
+
+def _robustness_studies(design: Design, controllers: dict, out: Path, files: dict, md: list, say) -> list:
+    """Sweep or Monte Carlo of each controller; rows go to a resumable results file as they finish."""
+    from .robustness import plots as rplots
+    from .robustness.sweeps import LogNormal, Uniform, monte_carlo, sweep_1d
+
+    rb = design.robustness
+    arm = design.arm
+    s0 = arm.links[rb.joint].joint_stiffness
+    out.mkdir(parents=True, exist_ok=True)  # the results files grow sample by sample (resume)
+    executor, close = _executor(rb)
+    results, studies = {}, []
+    try:
+        for name, ctl in controllers.items():
+            slug = "".join(ch if ch.isalnum() else "_" for ch in name.lower())
+            common = dict(n_modes_truth=design.truth_modes, configuration=design.configuration,
+                          lumping=design.lumping, margins=False, executor=executor,
+                          results=out / f"robustness_{slug}.jsonl", quiet=not rb.progress)
+            if rb.simulate:
+                common.update(maneuver=design.maneuver, t_final=design.t_final, torque_limit=design.torque_limit)
+            say(f"  {rb.kind} of {name} ...")
+            if rb.kind == "sweep":
+                res = sweep_1d(ctl, arm, joint=rb.joint, stiffness_range=(rb.range[0] * s0, rb.range[1] * s0),
+                               n_points=max(rb.samples, 2), interval=False, **common)
+            else:
+                dist = LogNormal(log_std=rb.spread) if rb.distribution == "lognormal" else \
+                    Uniform(low=s0 / (1 + rb.spread), high=s0 * (1 + rb.spread))
+                res = monte_carlo(ctl, arm, {rb.joint: dist}, n_samples=rb.samples, seed=rb.seed, **common)
+            results[name] = res
+            csv_path = out / f"robustness_{slug}.csv"
+            res.to_csv(csv_path)
+            summ = res.summary()
+            studies.append(dict(controller=name, kind=rb.kind, n_samples=res.n_samples,
+                                n_computed=res.n_computed, n_resumed=res.n_resumed, summary=_jsonable(summ)))
+            if rb.kind == "sweep":
+                files[f"robustness_{slug}.png"] = _png(rplots.plot_metrics(res, title=name))
+            else:
+                files[f"robustness_{slug}.png"] = _png(rplots.plot_monte_carlo(res, title=name))
+    finally:
+        close()
+    what = "sweep" if rb.kind == "sweep" else "Monte Carlo"
+    md += [f"### {what} over joint {rb.joint + 1}'s stiffness", "",
+           (f"{rb.samples} stiffnesses log-spaced over {rb.range[0]:g}..{rb.range[1]:g} x nominal"
+            if rb.kind == "sweep" else
+            f"{rb.samples} samples, {rb.distribution} (spread {rb.spread:g}), seed {rb.seed}") +
+           f", executor {rb.executor}; rows in `robustness_<controller>.jsonl` (resumable) and `.csv`.", "",
+           _table(["controller", "samples", "fraction stable", "least damping p5", "least damping p50"],
+                  [[s["controller"], str(s["n_samples"]), s["summary"].get("fraction_stable"),
+                    s["summary"].get("metrics", {}).get("least_damping", {}).get("p5"),
+                    s["summary"].get("metrics", {}).get("least_damping", {}).get("p50")] for s in studies]), ""]
+    if len(results) > 1:
+        files["robustness_comparison.png"] = _png(rplots.plot_controller_comparison(results, "spectral_radius"))
+        md += ["![robustness comparison](robustness_comparison.png)", ""]
+    for name in results:
+        slug = "".join(ch if ch.isalnum() else "_" for ch in name.lower())
+        md += [f"![{name}](robustness_{slug}.png)", ""]
+    return studies
+
+
 def run_design(design: Design, out: Path, *, quiet: bool = True, log=print) -> dict:
     """Run ``design`` and write its report into folder ``out`` (created if needed).
 
@@ -113,6 +192,7 @@ def run_design(design: Design, out: Path, *, quiet: bool = True, log=print) -> d
     from .seed import seed_figure
 
     say = (lambda *a: None) if quiet else log
+    out = Path(out)
     t_start = time.perf_counter()
     files: dict[str, bytes] = {}
     md = [f"# {design.name}", "", f"Design file: `{design.source}` (resolved copy: `design.resolved.json`).", ""]
@@ -244,11 +324,11 @@ def run_design(design: Design, out: Path, *, quiet: bool = True, log=print) -> d
                            "per link, new roots and modes at every stiffness). Stable interval (ends to 1e-6 "
                            "relative; 'none' = no end inside the searched 1e-3..1e3 x nominal):", "",
                            _table(["controller", "lower [N m/rad]", "nominal", "upper [N m/rad]"], rob_rows), ""]
-                summary["robustness"] = dict(joint=rb.joint + 1, nominal=s0, intervals=rob_summary)
+                summary["robustness"] = dict(joint=rb.joint + 1, nominal=s0, intervals=rob_summary,
+                                             studies=_robustness_studies(design, controllers, out, files, md, say))
 
     summary["run_seconds"] = time.perf_counter() - t_start
     md += ["", f"_Generated by flexctrl in {summary['run_seconds']:.1f} s._", ""]
-    out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     files["design.resolved.json"] = json.dumps(_jsonable(design.data), indent=2).encode()
     files["summary.json"] = json.dumps(_jsonable(summary), indent=2).encode()

@@ -62,6 +62,7 @@ class RobustnessSpec:
     workers: int
     simulate: bool
     interval: bool
+    progress: bool = False
 
 
 @dataclass(frozen=True, kw_only=True, eq=False)

@@ -31,12 +31,14 @@ import functools
 import math
 from dataclasses import dataclass, field
 
+import numba
 import numpy as np
 
 from ..errors import ParameterError
-from .roots import check_groups, wave_numbers
+from . import _kernels
+from .roots import _ADMISSIBLE_RTOL, check_groups, wave_numbers
 
-__all__ = ["ModeShapes", "mode_shapes", "quadrature"]
+__all__ = ["ModeShapes", "ModalIntegrals", "mode_shapes", "modal_integrals", "quadrature"]
 
 _SMALL = 1.0
 
@@ -310,3 +312,234 @@ def mode_shapes(K, Lambda=0.0, Gamma=0.0, mu=0.0, *, n_modes: int,
         vals[0, 0] += c * Xall
         vals[1, 0] += c
     return ModeShapes(K=K, Lambda=L, Gamma=G, mu=m, alpha=alpha, _coef=coef, _values=vals)
+
+
+# --------------------------------------------------------------------------------------------
+# Lean path for parameter sweeps: the modal integrals only, as one compiled kernel
+# --------------------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True, eq=False)
+class ModalIntegrals:
+    """What a model needs of one link's modes (the numbers :class:`ModeShapes` also holds).
+
+    Attributes
+    ----------
+    alpha : numpy.ndarray, shape (n_modes,)
+        Certified wave numbers (eq. 21), ascending.
+    int_phi, int_x_phi : numpy.ndarray, shape (n_modes,)
+        int_0^1 Phi_j dX and int_0^1 X Phi_j dX.
+    int_phi_phi : numpy.ndarray, shape (n_modes, n_modes)
+        int_0^1 Phi_j Phi_k dX (symmetric).
+    phi_tip, dphi_tip, dphi_base, ddphi_base : numpy.ndarray, shape (n_modes,)
+        Phi_j(1), Phi_j'(1), Phi_j'(0), Phi_j''(0).
+    """
+
+    alpha: np.ndarray
+    int_phi: np.ndarray
+    int_x_phi: np.ndarray
+    int_phi_phi: np.ndarray
+    phi_tip: np.ndarray
+    dphi_tip: np.ndarray
+    dphi_base: np.ndarray
+    ddphi_base: np.ndarray
+
+
+@numba.njit(**_kernels._JIT)
+def _base_point(a, x, out):
+    """Scaled derivatives of g_a, g_b, g_c at one point (as :func:`_base_all`): out[d, i]."""
+    z = a * x
+    if a >= _SMALL:
+        cz, sz = math.cos(z), math.sin(z)
+        em = math.exp(-z)
+        ep = math.exp(-a * (1.0 - x))
+        ea = math.exp(-a)
+        for d in range(4):
+            r = d % 4
+            if r == 0:
+                cd, sd = cz, sz
+            elif r == 1:
+                cd, sd = -sz, cz
+            elif r == 2:
+                cd, sd = -cz, -sz
+            else:
+                cd, sd = sz, -cz
+            emd = em if d % 2 == 0 else -em
+            out[d, 0] = sd
+            out[d, 1] = 0.5 * (emd + sd - cd)
+            out[d, 2] = ep - ea * (2.0 * sd + emd)
+    else:
+        kr = np.zeros(4)
+        term = 1.0
+        for k in range(36):
+            kr[k % 4] += term
+            term = term * z / (k + 1)
+        for d in range(4):
+            for i in range(3):
+                out[d, i] = kr[(i + 1 - d) % 4]
+
+
+@numba.njit(**_kernels._JIT)
+def _basis_point(a, K, x, out2, tmp):
+    """Scaled derivatives of F1, F2 (as :func:`_basis_all`) at one point: out2[d, 0..1]."""
+    _base_point(a, x, tmp)
+    for d in range(4):
+        if math.isinf(K):
+            out2[d, 0] = tmp[d, 1]
+        elif K == 0.0:
+            out2[d, 0] = tmp[d, 0]
+        else:
+            out2[d, 0] = (a * tmp[d, 0] + K * tmp[d, 1]) / (a + K)
+        out2[d, 1] = tmp[d, 2]
+
+
+@numba.njit(**_kernels._JIT)
+def _modal_integrals_kernel(alpha, K, L, G, m, X, W):
+    """Compiled transcription of :func:`mode_shapes` restricted to the modal integrals (alpha > 0).
+
+    Returns (vec, ipp, ok): vec rows int_phi, int_x_phi, phi_tip, dphi_tip, dphi_base, ddphi_base;
+    ipp = int Phi_j Phi_k dX (symmetric by construction); ok False if a norm is not positive.
+    """
+    n = alpha.size
+    nx = X.size
+    phi = np.empty((n, nx))
+    ends = np.empty((n, 4, 2))  # [mode, derivative, (X = 0, X = 1)]
+    tmp = np.empty((4, 3))
+    b = np.empty((4, 2))
+    Bm = np.empty((2, 2))
+    coef = np.empty(2)
+    for j in range(n):
+        a = alpha[j]
+        # the 2x2 tip matrix (eqs. 15-16, rows scaled) and its null vector
+        _basis_point(a, K, 1.0, b, tmp)
+        d0 = 1.0 + a**3 * G + a**2 * m
+        d1 = 1.0 + a * L + a**2 * m
+        for i in range(2):
+            Bm[0, i] = (b[2, i] - a**3 * G * b[1, i] - a**2 * m * b[0, i]) / d0
+            Bm[1, i] = (b[3, i] + a * L * b[0, i] + a**2 * m * b[1, i]) / d1
+        # null vector = the perpendicular of the dominant right singular vector (in 2-D the right
+        # singular vectors are orthogonal): the dominant eigenvector of S = B^T B, well separated
+        p = Bm[0, 0] ** 2 + Bm[1, 0] ** 2
+        q = Bm[0, 0] * Bm[0, 1] + Bm[1, 0] * Bm[1, 1]
+        r = Bm[0, 1] ** 2 + Bm[1, 1] ** 2
+        lam = 0.5 * (p + r) + math.hypot(0.5 * (p - r), q)
+        u0, u1 = lam - r, q
+        w0, w1 = q, lam - p
+        if u0 * u0 + u1 * u1 < w0 * w0 + w1 * w1:
+            u0, u1 = w0, w1
+        nu = math.hypot(u0, u1)
+        coef[0] = -u1 / nu
+        coef[1] = u0 / nu
+        if a >= _SMALL:  # values only (d = 0) at the nodes: the hot loop
+            ea = math.exp(-a)
+            if math.isinf(K):
+                c1, c2 = 0.0, 1.0
+            else:
+                c1, c2 = a / (a + K), K / (a + K)
+            for k in range(nx):
+                z = a * X[k]
+                sz, cz, em = math.sin(z), math.cos(z), math.exp(-z)
+                f1 = c1 * sz + c2 * 0.5 * (em + sz - cz)
+                f2 = math.exp(-a * (1.0 - X[k])) - ea * (2.0 * sz + em)
+                phi[j, k] = coef[0] * f1 + coef[1] * f2
+        else:
+            for k in range(nx):
+                _basis_point(a, K, X[k], b, tmp)
+                phi[j, k] = coef[0] * b[0, 0] + coef[1] * b[0, 1]
+        for e in range(2):
+            _basis_point(a, K, float(e), b, tmp)
+            ad = 1.0
+            for d in range(4):
+                ends[j, d, e] = (coef[0] * b[d, 0] + coef[1] * b[d, 1]) * ad
+                ad *= a
+        norm2 = 0.0
+        for k in range(nx):
+            norm2 += phi[j, k] ** 2 * W[k]
+        tip, dtip = ends[j, 0, 1], ends[j, 1, 1]
+        norm2 += L * tip**2 + G * dtip**2 + 2.0 * m * tip * dtip
+        if not norm2 > 0.0:
+            return np.zeros((6, n)), np.zeros((n, n)), False
+        scale = 1.0 / math.sqrt(norm2)
+        v1, v2, v3 = ends[j, 1, 0], ends[j, 2, 0], ends[j, 3, 0]
+        key = v1 + v2
+        if abs(key) <= 1e-10 * (abs(v1) + abs(v2) + abs(v3)):
+            key = v3
+        if key < 0.0:
+            scale = -scale
+        for k in range(nx):
+            phi[j, k] *= scale
+        for d in range(4):
+            for e in range(2):
+                ends[j, d, e] *= scale
+    vec = np.zeros((6, n))  # int_phi, int_x_phi, phi_tip, dphi_tip, dphi_base, ddphi_base
+    ipp = np.zeros((n, n))
+    for j in range(n):
+        for k in range(nx):
+            pw = phi[j, k] * W[k]
+            vec[0, j] += pw
+            vec[1, j] += pw * X[k]
+            for i in range(j + 1):
+                ipp[j, i] += pw * phi[i, k]
+        vec[2, j] = ends[j, 0, 1]
+        vec[3, j] = ends[j, 1, 1]
+        vec[4, j] = ends[j, 1, 0]
+        vec[5, j] = ends[j, 2, 0]
+    for j in range(n):
+        for i in range(j):
+            ipp[i, j] = ipp[j, i]
+    return vec, ipp, True
+
+
+@functools.lru_cache(maxsize=64)
+def _writable_quadrature(n_nodes: int):
+    # numba types read-only arrays through a slow path (~25 us per call): keep writable copies
+    # (private to this module, never handed out)
+    X, W = _gauss_legendre(n_nodes)
+    return X.copy(), W.copy()
+
+
+def modal_integrals(K, Lambda=0.0, Gamma=0.0, mu=0.0, *, n_modes: int) -> ModalIntegrals:
+    """The modal integrals of the first ``n_modes`` eq. 30 modes: :func:`mode_shapes`' numbers, fast.
+
+    The lean path of parameter sweeps (a truth plant rebuilt at every sample of joint stiffness):
+    the same certified wave numbers, the same bounded basis, normalisation and sign convention as
+    :func:`mode_shapes`, evaluated as one compiled kernel (~20 us instead of ~1.5 ms, which is
+    numpy call overhead on arrays of a few hundred entries). Agrees with :func:`mode_shapes` to
+    rounding (tested). Only ``0 < K < inf`` with an admissible tip body takes the compiled path;
+    anything else is delegated to :func:`mode_shapes` (same result, same errors).
+
+    Parameters
+    ----------
+    K, Lambda, Gamma, mu : float
+        Scalar dimensionless groups (eqs. 9-12).
+    n_modes : int
+        Number of modes, >= 1.
+
+    Returns
+    -------
+    ModalIntegrals
+    """
+    try:
+        K, L, G, m = float(K), float(Lambda), float(Gamma), float(mu)
+    except (TypeError, ValueError):
+        K = L = G = m = math.nan
+    lean = (isinstance(n_modes, (int, np.integer)) and not isinstance(n_modes, bool) and n_modes >= 1
+            and 0.0 < K < math.inf and L >= 0.0 and G >= 0.0 and m >= 0.0 and math.isfinite(L + G + m)
+            and L * G >= m * m * (1 - _ADMISSIBLE_RTOL))
+    if not lean:
+        ms = mode_shapes(K, Lambda, Gamma, mu, n_modes=n_modes)
+        ipp = 0.5 * (ms.int_phi_phi + ms.int_phi_phi.T)
+        return ModalIntegrals(alpha=ms.alpha, int_phi=ms.int_phi, int_x_phi=ms.int_x_phi, int_phi_phi=ipp,
+                              phi_tip=ms.phi_tip, dphi_tip=ms.dphi_tip, dphi_base=ms.dphi_base,
+                              ddphi_base=ms.ddphi_base)
+    n = int(n_modes)
+    one = np.ones(1)
+    alpha = _kernels.solve_serial(K * one, L * one, G * one, m * one, n)[0][0]
+    X, W = _writable_quadrature(64 + int(math.ceil(1.2 * float(alpha[-1]))))
+    vec, ipp, ok = _modal_integrals_kernel(alpha, K, L, G, m, X, W)
+    if not ok:  # pragma: no cover - admissible tip bodies have a positive eq. 30 norm
+        raise ParameterError(
+            f"the eq. 30 norm of a mode is not positive for Lambda={L}, Gamma={G}, mu={m}: the tip "
+            "body is inadmissible and its modes cannot be normalised"
+        )
+    return ModalIntegrals(alpha, vec[0], vec[1], ipp, vec[2], vec[3], vec[4], vec[5])

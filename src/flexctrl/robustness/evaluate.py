@@ -3,17 +3,19 @@
 Per sample: stability (spectral radius of the sampled loop), the spectral abscissa and the least
 damping ratio of its poles mapped to the s-plane (s = ln z / dt), stability-gated loop margins
 (each actuator loop broken in turn with the others closed: gain and phase margins, and the disk
-margin, from python-control), and optionally, from a simulation of the design's manoeuvre on the
+margin, from the loop's exact frequency response, :func:`loop_margins`), and optionally, from a simulation of the design's manoeuvre on the
 linear truth plant, settling time, residual vibration, peak torque and tracking error.
 """
 
 from __future__ import annotations
 
 import math
-import warnings
 
 import control
 import numpy as np
+import scipy.linalg
+import scipy.optimize
+from scipy.linalg.lapack import dgeev as _dgeev
 
 from ..controllers.base import LinearController
 from ..simulate import metrics as run_metrics
@@ -21,7 +23,7 @@ from ..simulate import simulate
 from .closed_loop import closed_loop_matrix
 from .truth import TruthPlants
 
-__all__ = ["evaluate_sample", "loop_at_input"]
+__all__ = ["evaluate_sample", "loop_at_input", "loop_margins"]
 
 
 def loop_at_input(controller: LinearController, Ad, Bd, Cs, i: int) -> control.StateSpace:
@@ -29,7 +31,7 @@ def loop_at_input(controller: LinearController, Ad, Bd, Cs, i: int) -> control.S
 
     A signal v injected at actuator i returns as the controller's command w_i; L_i = -w_i / v,
     so the loop is stable iff the Nyquist plot of L_i does not encircle -1 (with the other loops
-    closed), and control.stability_margins(L_i) are the classical margins of that loop.
+    closed), and :func:`loop_margins` (L_i) are the classical margins of that loop.
     """
     n = controller.n_joints
     ny = Cs.shape[0]
@@ -44,51 +46,147 @@ def loop_at_input(controller: LinearController, Ad, Bd, Cs, i: int) -> control.S
     return control.ss(A, B, C, np.zeros((1, 1)), controller.dt)
 
 
-def _margins(controller, Ad, Bd, Cs):
-    out = {}
-    for i in range(controller.n_joints):
-        L = loop_at_input(controller, Ad, Bd, Cs, i)
-        try:
-            with warnings.catch_warnings():
-                # python-control falls back from its polynomial to its frequency-response method
-                # on high-order discrete loops and says so; the fallback is the accurate one here
-                warnings.simplefilter("ignore", UserWarning)
-                gm, pm, _, _, _, _ = control.stability_margins(L)
-            dm = control.disk_margins(L, np.logspace(-2, math.log10(math.pi / controller.dt), 400))
-            alpha = float(np.min(np.atleast_1d(dm[0]))) if isinstance(dm, tuple) else float(np.min(dm))
-        except Exception:  # noqa: BLE001 - a margin python-control cannot compute is reported as NaN
-            gm, pm, alpha = math.nan, math.nan, math.nan
-        out[f"gain_margin_db{i + 1}"] = float(20 * math.log10(gm)) if gm and np.isfinite(gm) and gm > 0 else math.inf
-        out[f"phase_margin_deg{i + 1}"] = float(pm) if np.isfinite(pm) else math.inf
-        out[f"disk_margin{i + 1}"] = alpha
+def _response(A, B, C, z):
+    """L(z) = C (z I - A)^-1 B at the points z (batched complex solves; no transfer-function detour)."""
+    n = A.shape[0]
+    z = np.atleast_1d(z)
+    out = np.empty(z.size, complex)
+    ident = np.eye(n)
+    for k in range(0, z.size, 128):
+        zz = z[k:k + 128]
+        x = np.linalg.solve(zz[:, None, None] * ident - A, np.broadcast_to(B.astype(complex), (zz.size, n, 1)))
+        out[k:k + 128] = (C @ x)[:, 0, 0]
     return out
 
 
-def evaluate_sample(controller: LinearController, plants: TruthPlants, stiffness: dict, *, margins: bool = True,
-                    maneuver=None, t_final: float | None = None, torque_limit=None) -> dict:
-    """Measure ``controller`` on the truth plant with joint stiffnesses ``stiffness`` {joint: sigma}.
+def _frequency_grid(A, dt, n_log: int = 600, w_min: float = 1e-2):
+    """Log grid on [w_min, pi/dt] rad/s, refined around every lightly damped pole of the loop."""
+    nyq = math.pi / dt
+    w = [np.geomspace(w_min, nyq, n_log)]
+    with np.errstate(divide="ignore"):
+        s = np.log(np.linalg.eigvals(A).astype(complex)) / dt
+    s = s[np.isfinite(s) & (s.imag > 0)]
+    for p in s:
+        wn = abs(p)
+        zeta = max(-p.real / wn, 1e-4) if wn > 0 else 1.0
+        if zeta < 0.5:
+            w.append(wn * (1.0 + zeta * np.linspace(-8.0, 8.0, 33)))
+    w = np.concatenate(w)
+    return np.unique(w[(w >= w_min) & (w <= nyq)])
+
+
+def loop_margins(L: control.StateSpace) -> dict:
+    """Gain, phase and disk margins of a discrete SISO loop L (negative feedback), from its exact
+    frequency response on a grid refined around its poles, crossings refined by Brent's method.
 
     Returns
     -------
     dict
-        ``sigma<j>`` [N m/rad] for each given joint; ``stable`` (bool); ``spectral_radius`` [-];
-        ``spectral_abscissa`` [1/s] (max Re of ln(z)/dt); ``least_damping`` [-] (min damping ratio
-        of the oscillatory poles); if ``margins`` and stable, ``gain_margin_db<i>``,
-        ``phase_margin_deg<i>`` and ``disk_margin<i>`` per actuator loop (NaN when unstable); if
-        ``maneuver`` and stable, ``settling_time<i>`` [s], ``residual_vibration`` [m],
-        ``peak_torque<i>`` [N m], ``tip_error_rms`` [m] from a run of ``t_final`` seconds on the
-        linear truth plant.
+        ``gain_margin_db``: 20 log10 k of the critical gain factor k (L k crosses -1) nearest to
+        1, positive for an increase, negative for a decrease (a conditionally stable loop); +inf
+        without phase crossover. ``phase_margin_deg``: 180 deg + arg L at the gain crossover of
+        smallest |margin|; +inf without gain crossover. ``disk_margin``: alpha = 1 / max |S - 1/2|,
+        S = 1 / (1 + L) (symmetric disk, as ``control.disk_margins`` with skew 0).
+
+    Notes
+    -----
+    ``control.stability_margins`` goes through a transfer function whose polynomial coefficients
+    lose every digit at the orders of these loops (40 states): it reported, e.g., -0.008 dB for a
+    loop that stays stable for gains in [0.5, 2]. Here the response is C (zI - A)^-1 B itself.
     """
-    Ad, Bd, C = plants.discrete(stiffness, controller.dt)
+    A, B, C, dt = np.asarray(L.A), np.asarray(L.B), np.asarray(L.C), float(L.dt)
+    nyq = math.pi / dt
+    w = _frequency_grid(A, dt)
+    H = _response(A, B, C, np.exp(1j * w * dt))
+
+    def f(om):
+        return _response(A, B, C, np.exp(1j * om * dt))[0]
+
+    crit = []
+    im = H.imag
+    for k in np.flatnonzero(np.sign(im[:-1]) != np.sign(im[1:])):
+        if min(H.real[k], H.real[k + 1]) >= 0:
+            continue
+        try:
+            om = scipy.optimize.brentq(lambda x: f(x).imag, w[k], w[k + 1], xtol=1e-12 * w[k], rtol=1e-13)
+        except ValueError:  # pragma: no cover - sign change lost to rounding
+            continue
+        re = f(om).real
+        if re < 0:
+            crit.append(-1.0 / re)
+    if w[-1] == nyq and H.real[-1] < 0:  # z = -1: L is real there
+        crit.append(-1.0 / H.real[-1])
+    crit = [k for k in crit if k > 0 and math.isfinite(k)]
+    gm = min(crit, key=lambda k: abs(math.log(k))) if crit else math.inf
+    pms = []
+    mag = np.abs(H) - 1.0
+    for k in np.flatnonzero(np.sign(mag[:-1]) != np.sign(mag[1:])):
+        try:
+            om = scipy.optimize.brentq(lambda x: abs(f(x)) - 1.0, w[k], w[k + 1], xtol=1e-12 * w[k], rtol=1e-13)
+        except ValueError:  # pragma: no cover
+            continue
+        pm = math.degrees(np.angle(f(om))) + 180.0
+        pms.append((pm + 180.0) % 360.0 - 180.0)
+    pm = min(pms, key=abs) if pms else math.inf
+    alpha = float(1.0 / np.max(np.abs(1.0 / (1.0 + H) - 0.5)))
+    return {"gain_margin_db": 20.0 * math.log10(gm) if math.isfinite(gm) else math.inf,
+            "phase_margin_deg": float(pm), "disk_margin": alpha}
+
+
+def _margins(controller, Ad, Bd, Cs):
+    out = {}
+    for i in range(controller.n_joints):
+        try:
+            m = loop_margins(loop_at_input(controller, Ad, Bd, Cs, i))
+        except (np.linalg.LinAlgError, ValueError, ZeroDivisionError):  # a margin that cannot be computed: NaN
+            m = {"gain_margin_db": math.nan, "phase_margin_deg": math.nan, "disk_margin": math.nan}
+        out[f"gain_margin_db{i + 1}"] = m["gain_margin_db"]
+        out[f"phase_margin_deg{i + 1}"] = m["phase_margin_deg"]
+        out[f"disk_margin{i + 1}"] = m["disk_margin"]
+    return out
+
+
+def _loop_matrix(controller: LinearController, Ad, Bd, Cs) -> np.ndarray:
+    """:func:`closed_loop_matrix`, assembled in place (Fortran order, ready for LAPACK)."""
+    n, nc, ny = Ad.shape[0], controller.Ac.shape[0], Cs.shape[0]
+    Dcy = controller.Dc[:, :ny]
+    out = np.empty((n + nc, n + nc), order="F")
+    out[:n, :n] = Ad
+    if Dcy.any():
+        out[:n, :n] += Bd @ (Dcy @ Cs)
+    out[:n, n:] = Bd @ controller.Cc
+    out[n:, :n] = controller.Bc[:, :ny] @ Cs
+    out[n:, n:] = controller.Ac
+    return out
+
+
+def _eigvals(A: np.ndarray) -> np.ndarray:
+    """Eigenvalues by LAPACK dgeev directly (no eigenvectors; what numpy does, minus its overhead)."""
+    wr, wi, _, _, info = _dgeev(A, compute_vl=0, compute_vr=0, overwrite_a=1)
+    if info != 0:  # pragma: no cover - the QR algorithm failed to converge
+        return np.linalg.eigvals(A)
+    return wr + 1j * wi
+
+
+def _eigen_part(controller: LinearController, plants: TruthPlants, stiffness: dict):
+    """Stability columns of a row, plus the poles and the matrices the other parts reuse."""
+    # the ZOH model in the plant's internal coordinates: similar to (Ad, Bd, C), so the same
+    # closed-loop eigenvalues and loop transfer functions (margins), without transforming back
+    Ad, Bd, C = plants.discrete_similar(stiffness, controller.dt)
     rows = [plants.output_names.index(s) for s in controller.sensors]
     Cs = C[rows]
-    z = np.linalg.eigvals(closed_loop_matrix(controller, Ad, Bd, Cs))
+    z = _eigvals(_loop_matrix(controller, Ad, Bd, Cs))
     rho = float(np.max(np.abs(z)))
-    s = np.log(z.astype(complex)) / controller.dt
+    with np.errstate(divide="ignore"):  # a pole at z = 0 (deadbeat) is s = -inf: infinitely damped
+        s = np.log(z.astype(complex)) / controller.dt
     osc = s[np.abs(s.imag) > 1e-6]
     row = {f"sigma{j + 1}": float(v) for j, v in sorted(stiffness.items())}
     row.update(stable=bool(rho < 1.0), spectral_radius=rho, spectral_abscissa=float(np.max(s.real)),
                least_damping=float(np.min(-osc.real / np.abs(osc))) if osc.size else math.inf)
+    return row, z, Ad, Bd, Cs
+
+
+def _other_parts(controller, plants, stiffness, row, Ad, Bd, Cs, *, margins, maneuver, t_final, torque_limit):
     n = controller.n_joints
     if margins:
         if row["stable"]:
@@ -109,3 +207,23 @@ def evaluate_sample(controller: LinearController, plants: TruthPlants, stiffness
         else:
             row.update({k: math.nan for k in keys})
     return row
+
+
+def evaluate_sample(controller: LinearController, plants: TruthPlants, stiffness: dict, *, margins: bool = True,
+                    maneuver=None, t_final: float | None = None, torque_limit=None) -> dict:
+    """Measure ``controller`` on the truth plant with joint stiffnesses ``stiffness`` {joint: sigma}.
+
+    Returns
+    -------
+    dict
+        ``sigma<j>`` [N m/rad] for each given joint; ``stable`` (bool); ``spectral_radius`` [-];
+        ``spectral_abscissa`` [1/s] (max Re of ln(z)/dt); ``least_damping`` [-] (min damping ratio
+        of the oscillatory poles); if ``margins`` and stable, ``gain_margin_db<i>``,
+        ``phase_margin_deg<i>`` and ``disk_margin<i>`` per actuator loop (NaN when unstable); if
+        ``maneuver`` and stable, ``settling_time<i>`` [s], ``residual_vibration`` [m],
+        ``peak_torque<i>`` [N m], ``tip_error_rms`` [m] from a run of ``t_final`` seconds on the
+        linear truth plant.
+    """
+    row, _, Ad, Bd, Cs = _eigen_part(controller, plants, stiffness)
+    return _other_parts(controller, plants, stiffness, row, Ad, Bd, Cs, margins=margins, maneuver=maneuver,
+                        t_final=t_final, torque_limit=torque_limit)

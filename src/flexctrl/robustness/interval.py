@@ -19,7 +19,6 @@ import numpy as np
 
 from ..controllers.base import LinearController, sensor_rows
 from ..errors import ParameterError
-from .closed_loop import closed_loop_matrix
 from .truth import TruthPlants
 
 __all__ = ["StabilityInterval", "spectral_radius", "stability_interval"]
@@ -27,9 +26,11 @@ __all__ = ["StabilityInterval", "spectral_radius", "stability_interval"]
 
 def spectral_radius(controller: LinearController, plants: TruthPlants, stiffness: dict) -> float:
     """Spectral radius of the sampled closed loop on the truth plant with ``stiffness`` {joint: sigma}."""
-    Ad, Bd, C = plants.discrete(stiffness, controller.dt)
+    from .evaluate import _eigvals, _loop_matrix  # the sweeps' fast path (same numbers, less overhead)
+
+    Ad, Bd, C = plants.discrete_similar(stiffness, controller.dt)  # similar: same eigenvalues
     rows = [plants.output_names.index(s) for s in controller.sensors]
-    return float(np.max(np.abs(np.linalg.eigvals(closed_loop_matrix(controller, Ad, Bd, C[rows])))))
+    return float(np.max(np.abs(_eigvals(_loop_matrix(controller, Ad, Bd, C[rows])))))
 
 
 @dataclass(frozen=True, kw_only=True)

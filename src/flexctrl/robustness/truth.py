@@ -4,7 +4,20 @@ The robustness protocol (DESIGN section 4) evaluates a controller designed at th
 on a truth plant built for the true stiffness, with more modes than the design model. Changing
 joint i's stiffness sigma_i changes only link i's mode problem (its K = sigma_i l_i / EI_i; the
 tip bodies do not depend on stiffness), so :class:`TruthPlants` recomputes that link's modes and
-re-evaluates the cached parameter-generic CasADi linearisation: no symbolic rebuild per sample.
+re-evaluates the cached parameter-generic CasADi model: no symbolic rebuild per sample.
+
+Fast path (no gravity; the robustness sweeps' hot loop). The operating point is then deflection-
+free and the linearisation is exactly the second-order model M q'' + D q' + K q = B tau
+(:mod:`flexctrl.models.linearize`), so a sample needs only: the new link's wave numbers and modal
+integrals (:func:`flexctrl.modal.shapes.modal_integrals`, compiled), M(q0), K and C(x0) from one
+CasADi Function of the parameter vector (evaluated into numpy buffers), and
+A = [[0, I], [-M^-1 K, -M^-1 D]], B = [0; M^-1 B_u]. The zero-order hold is the exponential of the
+(2 n_q + n_u) block matrix [[A, B], [0, 0]] dt (``scipy.linalg.expm``) written in mass-normalised
+coordinates eta = L^T q (M = L L^T) with the velocities scaled by the fastest modal frequency: the
+block then has norm ~omega_max dt instead of ~1e3 omega_max^2 dt (in q, hub inertias [kg m^2] and
+modal masses [kg] differ by orders of magnitude), i.e. 2-3 squarings instead of ~20 (cheaper and
+more accurate). Both are checked in the tests against the CasADi linearisation and ``control.c2d``
+(to 1e-10).
 """
 
 from __future__ import annotations
@@ -12,25 +25,63 @@ from __future__ import annotations
 import dataclasses
 import math
 
+import casadi as ca
 import control
 import numpy as np
+import scipy.linalg
 
 from ..errors import ParameterError
 from ..models.arm import arm_dynamics, global_parameters, link_parameters
+from ..modal.shapes import modal_integrals
 from ..models.linearize import CoupledModel, coupled_model
-from ..params import Arm
+from ..params import Arm, dimensionless_groups
 
-__all__ = ["TruthPlants", "with_joint_stiffness"]
+__all__ = ["TruthPlants", "with_joint_stiffness", "zoh"]
+
+
+def zoh(A: np.ndarray, B: np.ndarray, dt: float, *, n_q: int | None = None, velocity_scale: float | None = None):
+    """Zero-order-hold discretisation (Ad, Bd) of x' = A x + B u over dt [s].
+
+    ``expm([[A, B], [0, 0]] dt)``; for a second-order model (x = [q; q'], ``n_q`` positions) the
+    velocities are first scaled by ``velocity_scale`` (a diagonal similarity, exact), which
+    balances the block matrix (norm ~omega dt instead of omega^2 dt, so fewer squarings).
+    """
+    n, m = B.shape
+    E = np.zeros((n + m, n + m))
+    c = float(velocity_scale) if (n_q is not None and velocity_scale) else None
+    E[:n, :n] = A
+    E[:n, n:] = B
+    if c is not None:
+        # z = T x, T = diag(I, I / c): T A T^-1 and T B
+        E[:n_q, n_q:n] *= c
+        E[n_q:n, :n_q] /= c
+        E[n_q:n, n:] /= c
+    return _unscale(scipy.linalg.expm(E * dt), n, n_q, c)
+
+
+def _unscale(F, n, n_q, c):
+    Ad, Bd = F[:n, :n].copy(), F[:n, n:].copy()
+    if c is not None:
+        Ad[:n_q, n_q:] /= c
+        Ad[n_q:, :n_q] *= c
+        Bd[n_q:] *= c
+    return Ad, Bd
+
+
+def _validate(arm: Arm, stiffness: dict) -> None:
+    n = len(arm.links)
+    for j, sigma in stiffness.items():
+        if isinstance(j, bool) or not isinstance(j, (int, np.integer)) or not 0 <= j < n:
+            raise ParameterError(f"joint must be an index in [0, {n - 1}], got {j!r}")
+        if not (sigma > 0) or math.isnan(sigma) or math.isinf(sigma):
+            raise ParameterError(f"joint_stiffness of joint {j} must be finite and > 0 N m/rad, got {sigma!r}")
 
 
 def with_joint_stiffness(arm: Arm, stiffness: dict) -> Arm:
     """A copy of ``arm`` whose joints ``{index: sigma [N m/rad]}`` have new stiffnesses."""
+    _validate(arm, stiffness)
     links = list(arm.links)
     for j, sigma in stiffness.items():
-        if not isinstance(j, (int, np.integer)) or not 0 <= j < len(links):
-            raise ParameterError(f"joint must be an index in [0, {len(links) - 1}], got {j!r}")
-        if not (sigma > 0) or math.isnan(sigma):
-            raise ParameterError(f"joint_stiffness of joint {j} must be > 0 N m/rad, got {sigma!r}")
         links[j] = dataclasses.replace(links[j], joint_stiffness=float(sigma))
     return dataclasses.replace(arm, links=tuple(links))
 
@@ -64,19 +115,110 @@ class TruthPlants:
         self._x0 = np.asarray(self.nominal.x0)
         self._u0 = np.asarray(self.nominal.u0)
         self.output_names = tuple(self.nominal.ss.output_labels)
+        self.n_q = self.nominal.dynamics.n_q
+        if self._fast:
+            self._init_fast()
+
+    # ---------------------------------------------------------------- fast path (no gravity)
+    def _init_fast(self):
+        sym, lay = self._sym, self._sym.layout
+        self._p0 = lay.pack(self._values, global_parameters(self.arm))
+        self._groups = [dimensionless_groups(l, t) for l, t in zip(self.arm.links, self._tips)]
+        p = ca.SX.sym("p", lay.size)
+        q0 = ca.DM(self._x0[: self.n_q])
+        x0 = ca.DM(self._x0)
+        x = ca.SX.sym("x", self._x0.size)
+        C = ca.substitute(ca.jacobian(sym.outputs(x, p), x), x, x0)
+        outs = [ca.densify(v) for v in (sym.mass_matrix(q0, p), sym.potential_hessian(q0, p), C)]
+        self._fast_fn = ca.Function("truth_fast", [p], ca.cse(outs), ["p"], ["M", "K", "C"])
+        self._ny = C.shape[0]
+        n = self.arm.n_links
+        self._Bu = np.zeros((self.n_q, n))
+        self._Bu[:n] = np.eye(n)
+        self._link_offset = [int(v) for v in np.cumsum([n] + list(self.n_modes))[:-1]]
+        self._d0 = np.zeros(self.n_q)
+        for j, (link, off, m) in enumerate(zip(self.arm.links, self._link_offset, self.n_modes)):
+            self._d0[off:off + m] = 2.0 * link.damping_ratio * self._values[j]["omega"] * link.mass
+
+    def _parameters(self, stiffness: dict):
+        """Parameter vector and per-link modal frequencies [rad/s] with the new joint stiffnesses."""
+        p = self._p0.copy()
+        lay = self._sym.layout
+        omegas = {}
+        for j, sigma in stiffness.items():
+            link, g = self.arm.links[j], self._groups[j]
+            mi = modal_integrals(float(sigma) * link.length / link.flexural_rigidity, g.Lambda, g.Gamma, g.mu,
+                                 n_modes=self.n_modes[j])
+            omega = mi.alpha**2 / link.time_scale
+            omegas[j] = omega
+            sl = lay.links[j]
+            p[sl["omega"]] = omega
+            p[sl["int_phi"]] = mi.int_phi
+            p[sl["int_x_phi"]] = mi.int_x_phi
+            p[sl["phi_tip"]] = mi.phi_tip
+            p[sl["dphi_tip"]] = mi.dphi_tip
+            p[sl["dphi_base"]] = mi.dphi_base
+            p[sl["ddphi_base"]] = mi.ddphi_base
+            p[sl["int_phi_phi"]] = mi.int_phi_phi.ravel(order="F")
+        return p, omegas
+
+    def _raw(self, stiffness: dict):
+        """M, diagonal of D, K, C (fast path)."""
+        _validate(self.arm, stiffness)
+        p, omegas = self._parameters(stiffness)
+        # evaluate through a CasADi buffer straight into numpy memory (10x cheaper than a call
+        # returning DMs); CasADi writes column-major, so fill transposed C-order arrays
+        nq, nx = self.n_q, 2 * self.n_q
+        Mt, Kt, Ct = np.empty((nq, nq)), np.empty((nq, nq)), np.empty((nx, self._ny))
+        buf, run = self._fast_fn.buffer()
+        buf.set_arg(0, memoryview(p))
+        buf.set_res(0, memoryview(Mt))
+        buf.set_res(1, memoryview(Kt))
+        buf.set_res(2, memoryview(Ct))
+        run()
+        M = 0.5 * (Mt + Mt.T)
+        K = 0.5 * (Kt + Kt.T)
+        d = self._d0.copy()
+        for j, om in omegas.items():
+            off, m, link = self._link_offset[j], self.n_modes[j], self.arm.links[j]
+            d[off:off + m] = 2.0 * link.damping_ratio * om * link.mass
+        return M, d, K, Ct.T
+
+    def second_order(self, stiffness: dict):
+        """(M, D, K, B_u, C) of the truth plant at the deflection-free operating point.
+
+        ``M q'' + D q' + K q = B_u tau``, ``y - y0 = C [q; q']`` (see :class:`CoupledModel`).
+        """
+        if not self._fast:
+            m = coupled_model(with_joint_stiffness(self.arm, stiffness), self.configuration, n_modes=self.n_modes,
+                              lumping=self.lumping)
+            return m.M, m.D, m.K, m.B, np.asarray(m.ss.C)
+        M, d, K, C = self._raw(stiffness)
+        return M, np.diag(d), K, self._Bu.copy(), np.ascontiguousarray(C)
+
+    def _first_order_blocks(self, stiffness: dict):
+        M, d, K, C = self._raw(stiffness)
+        Minv = np.linalg.inv(M)  # symmetric positive definite and well conditioned (a mass matrix)
+        MK = Minv @ K
+        MD = Minv * d  # M^-1 diag(d)
+        MB = Minv[:, :self.arm.n_links]  # B_u = [I; 0]
+        return MK, MD, MB, C
 
     def matrices(self, stiffness: dict):
         """Continuous (A, B, C) of the truth plant with joint stiffnesses ``{index: sigma}``."""
-        arm = with_joint_stiffness(self.arm, stiffness)
         if not self._fast:
+            arm = with_joint_stiffness(self.arm, stiffness)
             m = coupled_model(arm, self.configuration, n_modes=self.n_modes, lumping=self.lumping)
             return np.asarray(m.ss.A), np.asarray(m.ss.B), np.asarray(m.ss.C)
-        values = list(self._values)
-        for j in stiffness:
-            values[j] = link_parameters(arm.links[j], self._tips[j], self.n_modes[j])[2]
-        p = self._sym.layout.pack(values, global_parameters(arm))
-        A, B, C = self._sym.linearization(self._x0, self._u0, p)
-        return np.asarray(A), np.asarray(B), np.asarray(C)
+        MK, MD, MB, C = self._first_order_blocks(stiffness)
+        nq = self.n_q
+        A = np.zeros((2 * nq, 2 * nq))
+        A[:nq, nq:] = np.eye(nq)
+        A[nq:, :nq] = -MK
+        A[nq:, nq:] = -MD
+        B = np.zeros((2 * nq, MB.shape[1]))
+        B[nq:] = MB
+        return A, B, np.ascontiguousarray(C)
 
     def plant(self, stiffness: dict) -> CoupledModel:
         """The full :class:`CoupledModel` of the truth plant (for simulation)."""
@@ -84,10 +226,55 @@ class TruthPlants:
                              lumping=self.lumping)
 
     def discrete(self, stiffness: dict, dt: float):
-        """ZOH-discretised (Ad, Bd, C) at period dt [s]."""
-        A, B, C = self.matrices(stiffness)
-        sys = control.c2d(control.ss(A, B, C, np.zeros((C.shape[0], B.shape[1]))), dt, method="zoh")
-        return np.asarray(sys.A), np.asarray(sys.B), C
+        """ZOH-discretised (Ad, Bd, C) at period dt [s] (equal to ``control.c2d`` to ~1e-12)."""
+        if not self._fast:
+            A, B, C = self.matrices(stiffness)
+            sys = control.c2d(control.ss(A, B, C, np.zeros((C.shape[0], B.shape[1]))), dt, method="zoh")
+            return np.asarray(sys.A), np.asarray(sys.B), C
+        F, Tl, Tr, C = self._zoh_normalised(stiffness, dt)
+        n = Tl.shape[0]
+        return Tl @ F[:n, :n] @ Tr, Tl @ F[:n, n:], np.ascontiguousarray(C)
+
+    def _zoh_normalised(self, stiffness: dict, dt: float):
+        """exp([[A_z, B_z], [0, 0]] dt) in coordinates z = T^-1 x, T, T^-1 and C (fast path).
+
+        z = [eta; eta' / c] with eta = L^T q (M = L L^T): the stiffness Ks = L^-1 K L^-T is
+        symmetric with norm omega_max^2 and the velocities are scaled by c ~ omega_max, so the
+        block matrix has norm ~omega_max dt (in x it is ~1e3 times larger: hub inertias and modal
+        masses differ by orders of magnitude), i.e. 2-3 squarings instead of ~20.
+        """
+        M, d, K, C = self._raw(stiffness)
+        nq, n, nu = self.n_q, 2 * self.n_q, self.arm.n_links
+        L = np.linalg.cholesky(M)
+        Li = np.linalg.inv(L)
+        Ks = Li @ K @ Li.T
+        Ds = (Li * d) @ Li.T
+        c = math.sqrt(max(float(np.max(np.diag(Ks))), 1.0))
+        E = np.zeros((n + nu, n + nu))
+        E[:nq, nq:n] = np.eye(nq) * (c * dt)
+        E[nq:n, :nq] = Ks * (-dt / c)
+        E[nq:n, nq:n] = Ds * (-dt)
+        E[nq:n, n:] = Li[:, :nu] * (dt / c)  # L^-1 B_u, B_u = [I; 0]
+        F = scipy.linalg.expm(E)
+        Tl = np.zeros((n, n))  # x = Tl z
+        Tl[:nq, :nq] = Li.T
+        Tl[nq:, nq:] = Li.T * c
+        Tr = np.zeros((n, n))  # z = Tr x
+        Tr[:nq, :nq] = L.T
+        Tr[nq:, nq:] = L.T / c
+        return F, Tl, Tr, C
+
+    def discrete_similar(self, stiffness: dict, dt: float):
+        """(Ad_z, Bd_z, C_z): the ZOH model in internal coordinates z = T^-1 x (similar to :meth:`discrete`).
+
+        A state similarity leaves closed-loop eigenvalues and every transfer function unchanged,
+        which is all the eigen-analysis and margins need; it skips the transformation back to x.
+        """
+        if not self._fast:
+            return self.discrete(stiffness, dt)
+        F, Tl, _, C = self._zoh_normalised(stiffness, dt)
+        n = Tl.shape[0]
+        return F[:n, :n], F[:n, n:], C @ Tl
 
     def nominal_arm_dynamics(self):
         """Nonlinear truth dynamics at the nominal stiffness."""

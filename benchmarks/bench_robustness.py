@@ -1,0 +1,213 @@
+"""Benchmark: eigen-analysis robustness sweep (robustness/truth.py, evaluate.py, sweeps.py).
+
+The sample: the two-link test arm's truth plant rebuilt at a new joint-1 stiffness (6 modes per
+link: new certified roots, new modal integrals, M, K, C of the coupled model, A and B, ZOH at the
+controller's period) and the closed-loop eigenvalues with an LQG controller designed on 2 modes
+per link (sensors theta1, theta2, joint_deflection1, joint_deflection2): one row of
+``evaluate_sample(..., margins=False)`` (stable, spectral radius and abscissa, least damping).
+
+1. Breakdown of one sample, stage by stage, on one core (BLAS single-threaded), against the
+   reference path it replaces (``mode_shapes``, the CasADi linearisation Function, ``control.c2d``).
+   CPU time (``time.process_time``) so that other processes on the machine do not count; best of 5.
+2. ``sweep_1d`` serial (one core): samples per second, CPU and wall clock.
+3. The same sweep on ``process_pool(2)`` (2 worker processes, chunks of 64 samples, workers warmed
+   up first), interleaved with serial runs of the same size, best of 3 each: wall-clock samples
+   per second and the speed-up over serial. The workers' own CPU time (read with psutil, if
+   installed) gives the share of the 2 cores the OS actually gave them and the samples per
+   worker-CPU-second: a per-CPU efficiency of ~1 with a low share means the speed-up is limited by
+   other jobs on the machine, not by the sweep (the load average is printed too).
+
+Target: >= 500 samples/s per core; near-linear scaling with workers.
+Prints a table, then one line of JSON with the figures.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import time
+
+import control
+import numpy as np
+import scipy.linalg
+
+import flexctrl
+from flexctrl.controllers.lqr import lqg, lqr_design
+from flexctrl.modal.shapes import modal_integrals, mode_shapes
+from flexctrl.models.arm import global_parameters, link_parameters
+from flexctrl.models.linearize import coupled_model
+from flexctrl.robustness import TruthPlants, blas_threads, evaluate_sample, process_pool, sweep_1d
+from flexctrl.robustness.closed_loop import closed_loop_matrix
+from flexctrl.robustness.evaluate import _eigvals, _loop_matrix
+
+DT = 0.002
+N_TRUTH = 6
+N_SERIAL = 2000
+N_PARALLEL = 4000
+
+
+def make_arm():
+    l1 = flexctrl.Link(length=0.5, flexural_rigidity=10.0, linear_density=1.0, joint_stiffness=200.0,
+                       hub_inertia=0.01, damping_ratio=0.01)
+    l2 = flexctrl.Link(length=0.4, flexural_rigidity=5.0, linear_density=0.8, joint_stiffness=100.0,
+                       hub_inertia=0.005, hub_mass=0.5, damping_ratio=0.01)
+    return flexctrl.Arm(links=[l1, l2], payload=flexctrl.Payload(mass=0.2, inertia=1e-4, offset=0.02))
+
+
+def make_lqg(arm):
+    design = coupled_model(arm, [0.0, 0.0], n_modes=2)
+    d = lqr_design(design, {"theta1": 400.0, "theta2": 400.0, "tip_deflection1": 1e3, "tip_deflection2": 1e3},
+                   1.0, dt=DT)
+    return lqg(d, sensors=["theta1", "theta2", "joint_deflection1", "joint_deflection2"])
+
+
+def cpu_us(fn, n=200, reps=5):
+    """Best-of-reps CPU time per call [us]."""
+    fn(0)
+    best = float("inf")
+    for _ in range(reps):
+        t0 = time.process_time()
+        for k in range(n):
+            fn(k)
+        best = min(best, (time.process_time() - t0) / n)
+    return best * 1e6
+
+
+def _worker_processes(ex):
+    try:
+        import psutil  # only to read the workers' CPU time (a Dask dependency, not flexctrl's)
+    except ImportError:
+        return []
+    return [psutil.Process(pid) for pid in list(getattr(ex, "_processes", {}) or {})]
+
+
+def _cpu(procs) -> float:
+    if not procs:
+        return float("nan")
+    return sum(p.cpu_times().user + p.cpu_times().system for p in procs)
+
+
+def main() -> None:
+    arm = make_arm()
+    ctrl = make_lqg(arm)
+    plants = TruthPlants(arm, [0.0, 0.0], n_modes=N_TRUTH)
+    sig = np.geomspace(20.0, 2000.0, 997)
+    link, tip = arm.links[0], plants._tips[0]
+    g = flexctrl.dimensionless_groups(link, tip)
+    Ks = sig * link.length / link.flexural_rigidity
+    rows = [plants.output_names.index(s) for s in ctrl.sensors]
+
+    with blas_threads(1):
+        st = {0: 150.0}
+        A, B, C = plants.matrices(st)
+        Ad, Bd, _ = plants.discrete(st, DT)
+        Adz, Bdz, Cz = plants.discrete_similar(st, DT)
+        Acl = closed_loop_matrix(ctrl, Ad, Bd, C[rows])
+        p_nom = plants._sym.layout.pack(plants._values, global_parameters(arm))
+        stages = {
+            # the path evaluate_sample(margins=False) takes
+            "modes: certified roots + modal integrals": cpu_us(
+                lambda k: modal_integrals(Ks[k % 997], g.Lambda, g.Gamma, g.mu, n_modes=N_TRUTH)),
+            "parameter vector + CasADi M, K, C (buffers)": None,
+            "ZOH: mass-normalised scaled expm": None,  # discrete_similar (no transform back)
+            "closed-loop matrix + LAPACK dgeev": cpu_us(lambda k: _eigvals(_loop_matrix(ctrl, Adz, Bdz, Cz[rows]))),
+            "row (log z, damping, abscissa, dict)": None,
+        }
+        t_raw = cpu_us(lambda k: plants._raw({0: sig[k % 997]}))
+        t_disc = cpu_us(lambda k: plants.discrete_similar({0: sig[k % 997]}, DT))
+        t_eval = cpu_us(lambda k: evaluate_sample(ctrl, plants, {0: sig[k % 997]}, margins=False))
+        stages["parameter vector + CasADi M, K, C (buffers)"] = t_raw - stages["modes: certified roots + modal integrals"]
+        stages["ZOH: mass-normalised scaled expm"] = t_disc - t_raw
+        stages["row (log z, damping, abscissa, dict)"] = t_eval - t_disc - stages["closed-loop matrix + LAPACK dgeev"]
+        stages["evaluate_sample (total)"] = t_eval
+        ref = {
+            "modes (mode_shapes)": cpu_us(lambda k: mode_shapes(Ks[k % 997], g.Lambda, g.Gamma, g.mu,
+                                                                 n_modes=N_TRUTH), n=50),
+            "link_parameters + pack + CasADi linearization": cpu_us(
+                lambda k: plants._sym.linearization(
+                    plants._x0, plants._u0,
+                    plants._sym.layout.pack([link_parameters(
+                        flexctrl.robustness.with_joint_stiffness(arm, {0: sig[k % 997]}).links[0], tip, N_TRUTH)[2],
+                        plants._values[1]], global_parameters(arm))), n=50),
+            "control.c2d": cpu_us(lambda k: control.c2d(control.ss(A, B, C, 0), DT, method="zoh"), n=50),
+            "closed_loop_matrix + numpy eigvals": cpu_us(
+                lambda k: np.linalg.eigvals(closed_loop_matrix(ctrl, Ad, Bd, C[rows]))),
+        }
+        # accuracy of the fast path on this benchmark's plant
+        d = control.c2d(control.ss(A, B, C, 0), DT, method="zoh")
+        err_zoh = max(np.max(np.abs(Ad - d.A)) / np.max(np.abs(d.A)), np.max(np.abs(Bd - d.B)) / np.max(np.abs(d.B)))
+        lin = coupled_model(flexctrl.robustness.with_joint_stiffness(arm, st), [0, 0], n_modes=N_TRUTH)
+        err_lin = max(np.max(np.abs(X - np.asarray(Y))) / np.max(np.abs(np.asarray(Y)))
+                      for X, Y in ((A, lin.ss.A), (B, lin.ss.B), (C, lin.ss.C)))
+
+    # ---- serial sweep (one core) ----------------------------------------------------------------
+    kw = dict(joint=0, stiffness_range=(20.0, 2000.0), n_modes_truth=N_TRUTH, margins=False, interval=False,
+              quiet=True)
+    sweep_1d(ctrl, arm, n_points=50, **kw)  # warm-up (truth plants cached in this process)
+    t0, c0 = time.perf_counter(), time.process_time()
+    serial = sweep_1d(ctrl, arm, n_points=N_SERIAL, **kw)
+    wall_s, cpu_s = time.perf_counter() - t0, time.process_time() - c0
+    rate_serial_wall, rate_serial_cpu = N_SERIAL / wall_s, N_SERIAL / cpu_s
+
+    # ---- 2 worker processes (interleaved with serial runs of the same size, best of 3 each: other
+    # jobs on the machine come and go) ------------------------------------------------------------
+    rate_par = rate_serial_same = 0.0
+    cpu_p = float("nan")
+    with process_pool(2) as ex:
+        sweep_1d(ctrl, arm, n_points=256, executor=ex, chunk_size=8, **kw)  # warm up both workers
+        workers = _worker_processes(ex)
+        for _ in range(3):
+            cpu0 = _cpu(workers)
+            t0 = time.perf_counter()
+            par = sweep_1d(ctrl, arm, n_points=N_PARALLEL, executor=ex, chunk_size=64, **kw)
+            wall_p = time.perf_counter() - t0
+            if N_PARALLEL / wall_p > rate_par:
+                rate_par, cpu_p, wall_best = N_PARALLEL / wall_p, _cpu(workers) - cpu0, wall_p
+            t0 = time.perf_counter()
+            sweep_1d(ctrl, arm, n_points=N_PARALLEL, **kw)
+            rate_serial_same = max(rate_serial_same, N_PARALLEL / (time.perf_counter() - t0))
+    speedup = rate_par / rate_serial_same
+    # CPU the OS gave the workers (other jobs share the cores) and their cost per sample
+    cpu_share = cpu_p / (2 * wall_best)
+    rate_par_per_worker_cpu = N_PARALLEL / cpu_p if cpu_p > 0 else float("nan")
+    efficiency = rate_par_per_worker_cpu / rate_serial_cpu
+    assert par.n_samples == N_PARALLEL and serial.n_samples == N_SERIAL
+    load = os.getloadavg()
+
+    print(f"eigen-analysis sample: two-link arm, truth {N_TRUTH}+{N_TRUTH} modes ({2 * plants.n_q} states), "
+          f"LQG on 2+2 modes ({ctrl.Ac.shape[0]} states), closed loop {Acl.shape[0]} states")
+    print(f"{'stage (one core, CPU time)':48s} {'us':>9s}")
+    for k, v in stages.items():
+        print(f"  {k:46s} {v:9.1f}")
+    print(f"{'reference path it replaces':48s}")
+    for k, v in ref.items():
+        print(f"  {k:46s} {v:9.1f}")
+    print(f"fast path vs control.c2d: max rel. error {err_zoh:.2e}; vs CasADi linearisation {err_lin:.2e}")
+    print(f"{'sweep_1d':28s} {'samples':>8s} {'samples/s':>10s}")
+    print(f"  {'serial, wall clock':26s} {N_SERIAL:8d} {rate_serial_wall:10.1f}")
+    print(f"  {'serial, CPU time':26s} {N_SERIAL:8d} {rate_serial_cpu:10.1f}")
+    print(f"  {'serial (same size as pool)':26s} {N_PARALLEL:8d} {rate_serial_same:10.1f}")
+    print(f"  {'process_pool(2), wall':26s} {N_PARALLEL:8d} {rate_par:10.1f}   speed-up {speedup:.2f}x")
+    print(f"  {'per worker CPU second':26s} {N_PARALLEL:8d} {rate_par_per_worker_cpu:10.1f}   (workers got "
+          f"{100 * cpu_share:.0f} % of 2 cores; per-CPU efficiency vs serial {efficiency:.2f})")
+    print(f"load average (1, 5, 15 min): {load[0]:.2f} {load[1]:.2f} {load[2]:.2f} on {os.cpu_count()} cores")
+    print(json.dumps({
+        "benchmark": "robustness_eigen_sweep",
+        "truth_modes_per_link": N_TRUTH, "design_modes_per_link": 2, "closed_loop_states": int(Acl.shape[0]),
+        "samples_per_s_one_core_wall": round(rate_serial_wall, 1),
+        "samples_per_s_one_core_cpu": round(rate_serial_cpu, 1),
+        "samples_per_s_2_workers_wall": round(rate_par, 1),
+        "speedup_2_workers": round(speedup, 3),
+        "samples_per_worker_cpu_s": round(rate_par_per_worker_cpu, 1),
+        "workers_cpu_share_of_2_cores": round(cpu_share, 3),
+        "parallel_efficiency_per_cpu_second": round(efficiency, 3),
+        "target_samples_per_s_per_core": 500,
+        "stage_us": {k: round(v, 1) for k, v in stages.items()},
+        "reference_stage_us": {k: round(v, 1) for k, v in ref.items()},
+        "zoh_max_rel_error_vs_c2d": float(err_zoh), "linearisation_max_rel_error": float(err_lin),
+        "load_average": [round(v, 2) for v in load], "cpu_count": os.cpu_count(),
+    }))
+
+
+if __name__ == "__main__":
+    main()

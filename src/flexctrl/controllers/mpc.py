@@ -1,0 +1,1058 @@
+"""Linear model predictive control on the discretised coupled model (DESIGN §4), QPs solved by CasADi.
+
+Problem solved at every sample
+------------------------------
+The design model (a :class:`~flexctrl.models.linearize.CoupledModel`, deviation variables about
+its operating point x0, u0, y0) is discretised with a zero-order hold at the controller period
+``dt`` (``control.c2d``): x+ = A x + B (u - u0). A reference r (joint angles [rad] by default)
+maps to the steady state (x_s, u_s) = (N_x, N_u)(r - r0) of :mod:`flexctrl.controllers.lqr`, so
+that with e = x - x_s and v = u - u0 - u_s the dynamics are exactly e+ = A e + B v. With the
+horizon N the controller solves
+
+    min   sum_{k=0}^{N-1} e_k' Q e_k + v_k' R v_k  +  e_N' P e_N  +  sum_j (rho1_j s_j + rho2_j s_j^2)
+    s.t.  e_0 = x_hat - x_s,  e_{k+1} = A e_k + B v_k,
+          |u0 + u_s + v_k| <= torque_limit                        (hard)
+          |u_k - u_{k-1}| <= torque_rate_limit * dt,  u_{-1} = last torque   (hard)
+          |y0_j + c_j (x_s + e_k)| <= soft_limit_j + s_j,  s_j >= 0,  k = 1..N   (soft)
+          |y0_j + c_j (x_s + e_k)| <= hard_limit_j                 (hard, optional)
+
+and applies the first torque u0 + u_s + v_0. The terminal weight P defaults to the solution of the
+discrete algebraic Riccati equation (``control.dare``), so with no constraint active the first move
+*is* the LQR move u0 + u_s - K e_0 of ``control.dlqr`` with the same Q, R.
+
+Formulation and solver
+----------------------
+The QP is condensed (e_k eliminated, E = Phi e_0 + Gamma V): its Hessian, constraint matrix and
+the maps from (e_0, r, u_{-1}) to its vectors are computed once at construction; every step only
+fills vectors. The solver is a CasADi ``conic`` built once with a fixed sparsity and called
+through a :class:`casadi.FunctionBuffer` (no per-call conversion). The default, ``"daqp"`` (dual
+active set on the dense condensed QP), was chosen by accuracy and speed against the other QP
+solvers CasADi ships; ``benchmarks/bench_mpc.py`` prints the comparison (accuracy against a
+KKT-polished reference solution and time per step for each candidate). Every candidate runs with
+tolerances that give the first move to better than 1e-6 N m where it can.
+
+Exact unconstrained shortcut: the Hessian is factorised once, so the unconstrained minimiser
+V* = -H^-1 g costs one matrix-vector product. If it satisfies every constraint it *is* the QP
+solution (the QP is strictly convex and its slacks are zero there) and the solver is skipped;
+``shortcut=False`` always calls the solver (the tests check both agree with the LQR).
+
+Soft constraints use one slack per limited output shared by all stages (``slack="horizon"``: the
+penalty acts on the largest violation over the horizon, the smallest QP) or one per output and
+stage (``slack="stage"``). The L1 term makes the penalty exact: whenever the hard-constrained
+problem is feasible and rho1 exceeds the (dual) norm of its multipliers, the soft problem returns
+the hard solution; the quadratic term keeps the QP strictly convex. The defaults for rho are
+scaled by the problem (see :func:`linear_mpc`).
+
+Warm start and failures
+-----------------------
+The previous solution, shifted by one sample, is passed to the solver as its initial guess
+(primal and dual); the active-set solvers that CasADi calls cold (DAQP) or hot-starts from its own
+last working set (qpOASES) ignore it, the first-order and interior-point ones use it. The status
+of every solve is checked. If the QP is infeasible or the solver fails, ``ControllerStep.status``
+says so (it is never "ok") and the torque is the documented fallback:
+
+1. with hard output limits: the same problem with those limits made soft (status
+   "... fallback: soft output limits");
+2. otherwise ``fallback="lqr"`` (default): the LQR move u0 + u_s - K e_0 projected onto the
+   actuator limits (torque box intersected with the rate box; where the two contradict, the torque
+   box wins, since that is the physical one); or ``fallback="shifted"``: the next move of the last
+   successful plan (while one is left), projected the same way, else the LQR move.
+
+State estimate
+--------------
+The controller reads only its named ``sensors``. A steady-state Kalman filter designed with
+``control.dlqe`` (same noise model as :func:`flexctrl.controllers.lqr.lqg`) runs in current-estimator
+form: x_hat[k|k] = x_hat[k|k-1] + M (y[k] - C x_hat[k|k-1]) (the MPC is solved from x_hat[k|k], so
+the measurement of this sample is used), x_hat[k+1|k] = A x_hat[k|k] + B (u[k] - u0).
+
+Thread safety: a controller holds one CasADi solver (and its scratch buffers); run one
+simulation per controller at a time, or build one controller per thread.
+"""
+
+from __future__ import annotations
+
+import math
+import numbers
+from dataclasses import dataclass, field
+from typing import Any
+
+import casadi as ca
+import control
+import numpy as np
+import scipy.linalg
+
+from ..errors import ParameterError, SolverError
+from ..models.linearize import CoupledModel
+from .base import ControllerStep, sensor_rows
+from .lqr import _check_model, _weight_matrix
+
+__all__ = ["LinearMPC", "MPCState", "MPCSolution", "linear_mpc", "QP_SOLVERS"]
+
+#: CasADi QP plugins accepted by ``solver=`` and the options flexctrl passes to each. The tolerances
+#: are set so that every solver that can returns the first move to better than 1e-6 N m on the
+#: benchmark problem (``benchmarks/bench_mpc.py`` measures it). ``"auto"`` picks ``"daqp"``.
+QP_SOLVERS: dict[str, dict] = {
+    "daqp": {"daqp": {"primal_tol": 1e-9, "dual_tol": 1e-12}},
+    "qpoases": {"printLevel": "none", "sparse": False, "hessian_type": "posdef",
+                "terminationTolerance": 1e-12},
+    "osqp": {"osqp": {"verbose": False, "eps_abs": 1e-10, "eps_rel": 1e-10, "max_iter": 200000,
+                      "polish": True}},
+    "proxqp": {"proxqp": {"eps_abs": 1e-10, "max_iter": 10000}},
+    "piqp": {"piqp": {"verbose": False, "eps_abs": 1e-10, "eps_rel": 1e-10}},
+    "highs": {"highs": {"output_flag": False, "primal_feasibility_tolerance": 1e-10,
+                        "dual_feasibility_tolerance": 1e-10}},
+    "qrqp": {"print_iter": False, "print_header": False, "print_info": False,
+             "constr_viol_tol": 1e-12, "dual_inf_tol": 1e-12},
+    "ipqp": {"print_iter": False, "print_header": False, "print_info": False,
+             "constr_viol_tol": 1e-12, "dual_inf_tol": 1e-12},
+}
+_DEFAULT_SOLVER = "daqp"
+
+
+# --------------------------------------------------------------------------------------------
+# Validation helpers (shared with nmpc.py)
+# --------------------------------------------------------------------------------------------
+
+
+def _positive_vector(name: str, value, n: int, *, unit: str, allow_none: bool = True):
+    """None, or a length-n vector of finite numbers > 0 from a scalar or a sequence."""
+    if value is None:
+        if allow_none:
+            return None
+        raise ParameterError(f"{name} is required: give a number [{unit}] or one per joint ({n})")
+    try:
+        v = np.asarray(value, dtype=float)
+    except (TypeError, ValueError):
+        raise ParameterError(f"{name} must be a number [{unit}] or {n} of them, got {value!r}") from None
+    if v.ndim == 0:
+        v = np.full(n, float(v))
+    if v.shape != (n,) or not np.all(np.isfinite(v)) or np.any(v <= 0):
+        raise ParameterError(
+            f"{name} must be a finite number > 0 [{unit}] or {n} of them (one per joint), got {value!r}"
+        )
+    return v
+
+
+def _check_dt(dt) -> float:
+    if isinstance(dt, bool) or not isinstance(dt, numbers.Real) or not (math.isfinite(dt) and dt > 0):
+        raise ParameterError(f"dt must be a positive sample period in seconds, got {dt!r}")
+    return float(dt)
+
+
+def _check_horizon(horizon) -> int:
+    if isinstance(horizon, (bool, np.bool_)) or not isinstance(horizon, numbers.Integral) or horizon < 1:
+        raise ParameterError(f"horizon must be an integer number of samples >= 1, got {horizon!r}")
+    return int(horizon)
+
+
+def _symmetric_weight(name, W, n, ss=None, *, definite=False):
+    """Q/R/P through lqr's parser, symmetrised (dict weights C'WC are symmetric only to rounding)."""
+    M = _weight_matrix(name, W, n, ss)
+    M = 0.5 * (M + M.T)
+    ev = np.linalg.eigvalsh(M)
+    if definite and np.min(ev) <= 0:
+        raise ParameterError(f"{name} must be positive definite, its smallest eigenvalue is {np.min(ev):.3g}")
+    if np.min(ev) < -1e-10 * max(1.0, np.max(np.abs(ev))):
+        raise ParameterError(f"{name} must be positive semidefinite, its smallest eigenvalue is {np.min(ev):.3g}")
+    return M
+
+
+def _output_limits(name: str, limits, ss, *, y0) -> tuple[tuple[str, ...], np.ndarray, np.ndarray, np.ndarray]:
+    """{output name: limit > 0} -> (names, C rows (n_l, n_x), limits (n_l,), y0 of those outputs)."""
+    if limits is None:
+        return (), np.zeros((0, ss.nstates)), np.zeros(0), np.zeros(0)
+    if not isinstance(limits, dict) or not limits:
+        raise ParameterError(
+            f"{name} must be a dict {{output name: limit}}, e.g. {{'joint_deflection1': 0.05}}, got {limits!r}"
+        )
+    names = tuple(limits)
+    rows = sensor_rows(ss, names)
+    lim = []
+    for k, v in limits.items():
+        try:
+            f = float(v)
+        except (TypeError, ValueError):
+            f = float("nan")
+        if not (math.isfinite(f) and f > 0):
+            raise ParameterError(f"{name}[{k!r}] must be a finite limit > 0 (in the output's unit), got {v!r}")
+        lim.append(f)
+    C = np.asarray(ss.C)[rows]
+    return names, C, np.array(lim), np.asarray(y0, float)[rows]
+
+
+# --------------------------------------------------------------------------------------------
+# Kalman filter (current-estimator form) on named sensors
+# --------------------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True, eq=False)
+class _KalmanFilter:
+    """Steady-state Kalman filter x_post = x_pri + M (y - y0 - C x_pri), x_pri+ = A x_post + B du."""
+
+    A: np.ndarray
+    B: np.ndarray
+    C: np.ndarray
+    M: np.ndarray
+    L: np.ndarray
+    y0: np.ndarray
+    pinv: np.ndarray
+    poles: np.ndarray
+
+    def initial(self, y) -> np.ndarray:
+        # a-priori estimate at k = 0: the state that best explains the first measurement
+        return self.pinv @ (np.asarray(y, float) - self.y0)
+
+    def correct(self, x_pri, y) -> np.ndarray:
+        return x_pri + self.M @ (y - self.y0 - self.C @ x_pri)
+
+    def predict(self, x_post, du) -> np.ndarray:
+        return self.A @ x_post + self.B @ du
+
+
+def _kalman_filter(Ad, Bd, ss, sensors, y0, options) -> _KalmanFilter:
+    # measurement_noise 1e-4 (not lqg's 1e-6): a filter that trusts the model more keeps the modes
+    # the design model lacks quiet (on the two-link arm with a 3-mode truth, 1e-6 goes unstable)
+    opts = {"process_noise": 1e-2, "measurement_noise": 1e-4, "state_noise": 1e-10}
+    if options is not None:
+        if not isinstance(options, dict):
+            raise ParameterError(
+                "observer must be None or a dict with any of 'process_noise' [(N m)^2], "
+                f"'measurement_noise' [sensor unit^2], 'state_noise', got {type(options).__name__}"
+            )
+        unknown = set(options) - set(opts)
+        if unknown:
+            raise ParameterError(f"observer options {sorted(unknown)} unknown; valid: {sorted(opts)}")
+        opts.update(options)
+    rows = sensor_rows(ss, sensors)
+    n_x, n = Bd.shape
+    Cs = np.asarray(ss.C)[rows]
+    QN = np.atleast_1d(np.asarray(opts["process_noise"], float))
+    QN = np.diag(np.broadcast_to(QN, (n,))) if QN.ndim == 1 else QN
+    RN = np.atleast_1d(np.asarray(opts["measurement_noise"], float))
+    RN = np.diag(np.broadcast_to(RN, (len(sensors),))) if RN.ndim == 1 else RN
+    sn = float(opts["state_noise"])
+    if QN.shape != (n, n) or RN.shape != (len(sensors),) * 2 or not (sn >= 0):
+        raise ParameterError(
+            f"observer noise: process_noise needs {n} values, measurement_noise {len(sensors)}, "
+            f"state_noise a number >= 0; got {opts!r}"
+        )
+    G = np.hstack([Bd, np.eye(n_x)])
+    QG = scipy.linalg.block_diag(QN, sn * np.eye(n_x))
+    try:
+        L, P, poles = control.dlqe(Ad, G, Cs, QG, RN)
+    except Exception as exc:  # python-control raises several types for an undetectable pair
+        raise ParameterError(
+            f"the Kalman filter on sensors {list(sensors)} cannot be designed ({exc}); the sensors must "
+            "make the design model detectable (add e.g. joint_deflection or tip_deflection sensors)"
+        ) from exc
+    P = np.asarray(P)
+    M = P @ Cs.T @ np.linalg.inv(Cs @ P @ Cs.T + RN)
+    return _KalmanFilter(A=Ad, B=Bd, C=Cs, M=M, L=np.asarray(L), y0=np.asarray(y0, float)[rows],
+                         pinv=np.linalg.pinv(Cs), poles=np.asarray(poles))
+
+
+# --------------------------------------------------------------------------------------------
+# QP solver wrapper (CasADi conic behind a FunctionBuffer)
+# --------------------------------------------------------------------------------------------
+
+
+class _QPSolver:
+    """A CasADi ``conic`` of fixed sparsity, called with minimal overhead.
+
+    min 1/2 z'Hz + g'z  s.t.  lba <= A z <= uba,  lbx <= z <= ubx.  The public numpy arrays
+    ``g, lba, uba, lbx, ubx, x0, lam_x0, lam_a0`` (and ``h`` for a changing Hessian) are bound to
+    the solver's inputs: fill them in place, then call :meth:`solve`.
+    """
+
+    def __init__(self, name: str, solver: str, H: np.ndarray, A: np.ndarray, *, options=None,
+                 h_pattern: np.ndarray | None = None, a_pattern: np.ndarray | None = None):
+        if solver not in QP_SOLVERS:
+            raise ParameterError(f"solver must be 'auto' or one of {sorted(QP_SOLVERS)}, got {solver!r}")
+        if not ca.has_conic(solver):
+            raise ParameterError(f"the CasADi QP plugin {solver!r} is not available in this CasADi build")
+        n, m = H.shape[0], A.shape[0]
+        # fixed structural patterns (a changing Hessian passes the union of its possible nonzeros)
+        self._hp = (H != 0) if h_pattern is None else np.asarray(h_pattern, bool)
+        self._ap = (A != 0) if a_pattern is None else np.asarray(a_pattern, bool)
+        sp_h = ca.sparsify(ca.DM(self._hp.astype(float))).sparsity() if self._hp.any() else ca.Sparsity(n, n)
+        sp_a = ca.sparsify(ca.DM(self._ap.astype(float))).sparsity() if self._ap.any() else ca.Sparsity(m, n)
+        opts = dict(QP_SOLVERS[solver])
+        if options:
+            opts.update(options)
+        opts["error_on_fail"] = False
+        self.solver = solver
+        self.n, self.m = n, m
+        self.f = ca.conic(name, solver, {"h": sp_h, "a": sp_a}, opts)
+        self.buf, self._eval = self.f.buffer()
+        names = self.f.name_in()
+        self._in = {nm: np.zeros(self.f.nnz_in(i)) for i, nm in enumerate(names)}
+        for i, nm in enumerate(names):
+            self.buf.set_arg(i, memoryview(self._in[nm]))
+        self._out = {nm: np.zeros(self.f.nnz_out(i)) for i, nm in enumerate(self.f.name_out())}
+        for i, nm in enumerate(self.f.name_out()):
+            self.buf.set_res(i, memoryview(self._out[nm]))
+        self.g, self.lba, self.uba = self._in["g"], self._in["lba"], self._in["uba"]
+        self.lbx, self.ubx = self._in["lbx"], self._in["ubx"]
+        self.x0, self.lam_x0, self.lam_a0 = self._in["x0"], self._in["lam_x0"], self._in["lam_a0"]
+        self.x, self.lam_x, self.lam_a = self._out["x"], self._out["lam_x"], self._out["lam_a"]
+        # CasADi stores nonzeros column by column: numpy's row-major mask of the transpose
+        self._hpt, self._apt = self._hp.T.copy(), self._ap.T.copy()
+        self.set_hessian(H)
+        self.set_constraint_matrix(A)
+
+    def set_hessian(self, H: np.ndarray) -> None:
+        """New Hessian values (same sparsity pattern), e.g. for a real-time iteration."""
+        self._in["h"][:] = H.T[self._hpt]
+
+    def set_constraint_matrix(self, A: np.ndarray) -> None:
+        """New constraint-matrix values (same sparsity pattern)."""
+        self._in["a"][:] = A.T[self._apt]
+
+    def solve(self) -> tuple[bool, str, int]:
+        """Run the solver on the current vectors: (success, status text, iterations)."""
+        if np.any(self.lbx > self.ubx) or np.any(self.lba > self.uba):
+            return False, "infeasible bounds (lower > upper)", 0
+        try:
+            self._eval()
+        except RuntimeError as exc:  # e.g. an assertion inside the plugin
+            return False, f"{self.solver} raised: {str(exc).splitlines()[-1][:200]}", 0
+        st = self.buf.stats()
+        ok = bool(st.get("success", False)) and bool(np.all(np.isfinite(self.x)))
+        it = int(st.get("iter_count", -1))
+        if ok:
+            return True, "ok", it
+        return False, f"{self.solver}: {st.get('return_status', '?')} ({st.get('unified_return_status', '?')})", it
+
+
+# --------------------------------------------------------------------------------------------
+# Controller
+# --------------------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class MPCState:
+    """Running state of a :class:`LinearMPC` (returned anew by every step).
+
+    Attributes
+    ----------
+    x_hat : numpy.ndarray, shape (n_x,)
+        A-priori state estimate x_hat[k|k-1] for the coming sample (deviation from ``model.x0``).
+    u_prev : numpy.ndarray, shape (n_joints,)
+        Torque applied at the previous sample [N m] (the rate limit's reference).
+    plan : numpy.ndarray or None, shape (N, n_joints)
+        Torque plan of the last successful solve [N m]; ``plan_age`` samples old.
+    plan_age : int
+        Samples since ``plan`` was computed (its next move is ``plan[plan_age]``).
+    z, lam_x, lam_a : numpy.ndarray or None
+        Last QP primal/dual solution (warm start, shifted before use).
+    slack : float
+        Largest predicted soft-limit violation of the last plan, relative to the limit [-].
+    """
+
+    x_hat: np.ndarray
+    u_prev: np.ndarray
+    plan: np.ndarray | None = None
+    plan_age: int = 0
+    z: np.ndarray | None = field(default=None, repr=False)
+    lam_x: np.ndarray | None = field(default=None, repr=False)
+    lam_a: np.ndarray | None = field(default=None, repr=False)
+    slack: float = 0.0
+
+
+@dataclass(frozen=True)
+class MPCSolution:
+    """Result of one MPC problem (:meth:`LinearMPC.solve`).
+
+    Attributes
+    ----------
+    u : numpy.ndarray, shape (n_joints,)
+        Torque to apply now [N m] (the first move, or the fallback).
+    plan : numpy.ndarray or None, shape (N, n_joints)
+        Optimal torque sequence [N m] (None when the fallback was used).
+    status : str
+        "ok", or what failed and which fallback produced ``u``.
+    slack : float
+        Largest predicted soft-limit violation relative to its limit [-] (0 when all are met).
+    iterations : int
+        Solver iterations (0 for the exact unconstrained shortcut, -1 if the solver does not say).
+    solver : str
+        What produced the plan: the QP plugin, "unconstrained", or the fallback.
+    z, lam_x, lam_a : numpy.ndarray or None
+        Raw QP primal and dual solution (for warm starts).
+    """
+
+    u: np.ndarray
+    plan: np.ndarray | None
+    status: str
+    slack: float = 0.0
+    iterations: int = 0
+    solver: str = ""
+    z: np.ndarray | None = field(default=None, repr=False)
+    lam_x: np.ndarray | None = field(default=None, repr=False)
+    lam_a: np.ndarray | None = field(default=None, repr=False)
+
+    @property
+    def ok(self) -> bool:
+        """True when the MPC problem itself was solved."""
+        return self.status == "ok"
+
+
+class _Condensed:
+    """Condensed QP data of one constraint configuration (built once, vectors filled per step)."""
+
+    def __init__(self, *, A, B, Q, R, P, N, u_abs_offset, torque_limit, rate, soft, hard, slack,
+                 rho1, rho2, solver, solver_options, name):
+        # rho1, rho2: per soft output; NaN entries take the scaled defaults (see linear_mpc)
+        n_x, n_u = B.shape
+        self.N, self.n_x, self.n_u = N, n_x, n_u
+        # prediction matrices: E = [e_1..e_N] = Phi e_0 + Gamma V
+        powers = [np.eye(n_x)]
+        for _ in range(N):
+            powers.append(A @ powers[-1])
+        Phi = np.vstack(powers[1:])
+        AB = [p @ B for p in powers[:N]]
+        Gam = np.zeros((N * n_x, N * n_u))
+        for k in range(N):
+            for j in range(k + 1):
+                Gam[k * n_x:(k + 1) * n_x, j * n_u:(j + 1) * n_u] = AB[k - j]
+        Qbar_blocks = [Q] * (N - 1) + [P]
+        QG = np.vstack([Qb @ Gam[k * n_x:(k + 1) * n_x] for k, Qb in enumerate(Qbar_blocks)])
+        QP_ = np.vstack([Qb @ Phi[k * n_x:(k + 1) * n_x] for k, Qb in enumerate(Qbar_blocks)])
+        Hv = 2.0 * (Gam.T @ QG + np.kron(np.eye(N), R))
+        Hv = 0.5 * (Hv + Hv.T)
+        Gv = 2.0 * Gam.T @ QP_
+        # scale the objective to O(1): solver tolerances are absolute
+        self.scale = 1.0 / float(np.max(np.diag(Hv)))
+        nv = N * n_u
+        self.nv = nv
+        self.u_abs_offset = u_abs_offset            # u0 (absolute torque = u0 + u_s + v)
+        self.torque_limit = torque_limit
+        self.rate = rate                            # max change per sample [N m] or None
+        # soft rows: outputs j at stages 1..N
+        self.soft_names, Cs, self.soft_lim, self.soft_y0 = soft
+        self.hard_names, Ch, self.hard_lim, self.hard_y0 = hard
+        ns, nh = Cs.shape[0], Ch.shape[0]
+        if ns:
+            # default penalties from the problem's own scales (documented in linear_mpc)
+            hbar = 0.5 * float(np.mean(np.diag(Hv)))
+            gbar = np.array([np.max(np.abs(np.kron(np.eye(N), c[None, :]) @ Gam)) for c in Cs])
+            gbar = np.where(gbar > 0, gbar, 1.0)
+            ubar = float(np.max(torque_limit)) if torque_limit is not None else 1.0
+            rho1 = np.where(np.isnan(rho1), 100.0 * N * hbar * ubar / gbar, rho1)
+            rho2 = np.where(np.isnan(rho2), 1e4 * hbar / gbar**2, rho2)
+        self.rho1, self.rho2 = np.asarray(rho1, float), np.asarray(rho2, float)
+        if ns:
+            n_sl = ns if slack == "horizon" else N * ns
+            Es = np.kron(np.ones((N, 1)), np.eye(ns)) if slack == "horizon" else np.eye(N * ns)
+        else:
+            n_sl, Es = 0, np.zeros((0, 0))
+        self.n_slack = n_sl
+        self.ns, self.nh = ns, nh
+        nz = nv + n_sl
+        self.nz = nz
+        H = np.zeros((nz, nz))
+        H[:nv, :nv] = Hv
+        if n_sl:
+            r2 = np.tile(rho2, n_sl // ns)
+            H[nv:, nv:] = np.diag(2.0 * r2)
+            self.g_slack = np.tile(rho1, n_sl // ns)
+        else:
+            self.g_slack = np.zeros(0)
+        rows = []
+        # rate rows v_k - v_{k-1} (k = 1..N-1); the first move's rate limit is a bound
+        if rate is not None and N > 1:
+            D = np.zeros(((N - 1) * n_u, nz))
+            for k in range(1, N):
+                D[(k - 1) * n_u:k * n_u, k * n_u:(k + 1) * n_u] = np.eye(n_u)
+                D[(k - 1) * n_u:k * n_u, (k - 1) * n_u:k * n_u] = -np.eye(n_u)
+            rows.append(D)
+        self.n_rate = (N - 1) * n_u if (rate is not None and N > 1) else 0
+        Cbar_s = np.kron(np.eye(N), Cs)
+        Cbar_h = np.kron(np.eye(N), Ch)
+        if ns:
+            Gs = Cbar_s @ Gam
+            rows.append(np.hstack([Gs, Es]))     # y + s >= -lim
+            rows.append(np.hstack([Gs, -Es]))    # y - s <= lim
+            self.Psi_s = Cbar_s @ Phi
+            self.Cs = Cs
+        if nh:
+            rows.append(np.hstack([Cbar_h @ Gam, np.zeros((N * nh, n_sl))]))
+            self.Psi_h = Cbar_h @ Phi
+            self.Ch = Ch
+        Acon = np.vstack(rows) if rows else np.zeros((0, nz))
+        self.Acon = Acon
+        self.Gv = Gv
+        self.Phi, self.Gam = Phi, Gam
+        # exact unconstrained minimiser: V* = -Kfull e_0 (the scaling cancels)
+        self.Kfull = np.linalg.solve(Hv, Gv)
+        self.H = H * self.scale                     # the QP's (scaled) Hessian, kept for benchmarks
+        self.qp = _QPSolver(name, solver, self.H, Acon, options=solver_options)
+        m = Acon.shape[0]
+        self.m = m
+        inf = np.inf
+        # static parts of the vectors
+        self.qp.g[nv:] = self.g_slack * self.scale
+        self.qp.lbx[nv:] = 0.0
+        self.qp.ubx[nv:] = inf
+        if self.n_rate:
+            self.qp.lba[:self.n_rate] = -np.tile(rate, N - 1)
+            self.qp.uba[:self.n_rate] = np.tile(rate, N - 1)
+        o = self.n_rate
+        if ns:
+            self.qp.uba[o:o + N * ns] = inf
+            self.qp.lba[o + N * ns:o + 2 * N * ns] = -inf
+        self._o_soft = o
+        self._o_hard = o + 2 * N * ns
+
+    # -- per-step data ---------------------------------------------------------------------
+    def box(self, us):
+        """Absolute torque box as bounds on v (n_u,) (or None)."""
+        if self.torque_limit is None:
+            return None, None
+        base = self.u_abs_offset + us
+        return -self.torque_limit - base, self.torque_limit - base
+
+    def first_move_bounds(self, us, u_prev):
+        """Bounds of v_0: torque box intersected with the rate box around u_prev."""
+        lo = np.full(self.n_u, -np.inf)
+        hi = np.full(self.n_u, np.inf)
+        blo, bhi = self.box(us)
+        if blo is not None:
+            lo, hi = blo.copy(), bhi.copy()
+        if self.rate is not None:
+            d = u_prev - self.u_abs_offset - us
+            lo = np.maximum(lo, d - self.rate)
+            hi = np.minimum(hi, d + self.rate)
+        return lo, hi
+
+    def fill(self, e0, xs, us, u_prev):
+        """Fill the QP vectors for initial error e0, steady state (xs, us), last torque u_prev."""
+        qp, N, nu, nv = self.qp, self.N, self.n_u, self.nv
+        qp.g[:nv] = (self.Gv @ e0) * self.scale
+        blo, bhi = self.box(us)
+        if blo is None:
+            qp.lbx[:nv] = -np.inf
+            qp.ubx[:nv] = np.inf
+        else:
+            qp.lbx[:nv] = np.tile(blo, N)
+            qp.ubx[:nv] = np.tile(bhi, N)
+        lo, hi = self.first_move_bounds(us, u_prev)
+        qp.lbx[:nu], qp.ubx[:nu] = lo, hi
+        if self.ns:
+            o, ns = self._o_soft, self.ns
+            off = self.Psi_s @ e0 + np.tile(self.Cs @ xs + self.soft_y0, N)
+            lim = np.tile(self.soft_lim, N)
+            qp.lba[o:o + N * ns] = -lim - off
+            qp.uba[o + N * ns:o + 2 * N * ns] = lim - off
+        if self.nh:
+            o, nh = self._o_hard, self.nh
+            off = self.Psi_h @ e0 + np.tile(self.Ch @ xs + self.hard_y0, N)
+            lim = np.tile(self.hard_lim, N)
+            qp.lba[o:o + N * nh] = -lim - off
+            qp.uba[o:o + N * nh] = lim - off
+
+    def unconstrained(self, e0):
+        """The exact unconstrained minimiser z* = (-Kfull e0, 0) and whether it is feasible."""
+        z = np.zeros(self.nz)
+        z[:self.nv] = -(self.Kfull @ e0)
+        qp = self.qp
+        feasible = bool(np.all(z >= qp.lbx) and np.all(z <= qp.ubx))
+        if feasible and self.m:
+            Az = self.Acon @ z
+            feasible = bool(np.all(Az >= qp.lba) and np.all(Az <= qp.uba))
+        return z, feasible
+
+    def slack_ratio(self, z) -> float:
+        """Largest predicted soft violation relative to its limit."""
+        if not self.ns:
+            return 0.0
+        s = z[self.nv:].reshape(-1, self.ns)
+        return float(np.max(s / self.soft_lim[None, :]))
+
+    def shifted_guess(self, z, lam_x, lam_a):
+        """Previous solution shifted by one sample (last move repeated), for the solver's x0/lam0."""
+        nu, nv = self.n_u, self.nv
+        zz = z.copy()
+        zz[:nv - nu] = z[nu:nv]
+        lx = lam_x.copy()
+        lx[:nv - nu] = lam_x[nu:nv]
+        return zz, lx, lam_a
+
+
+@dataclass(frozen=True, kw_only=True, eq=False)
+class LinearMPC:
+    """Linear MPC on the ZOH-discretised coupled model (module docstring): an immutable description.
+
+    Build it with :func:`linear_mpc`. It follows the controller contract of
+    :mod:`flexctrl.controllers.base`: ``start(y0, r0)`` returns an :class:`MPCState`,
+    ``step(state, y, r)`` a :class:`~flexctrl.controllers.base.ControllerStep` whose ``status`` is
+    "ok" or says what failed and which fallback produced the torque.
+
+    Attributes
+    ----------
+    name : str
+        "linear MPC".
+    dt : float
+        Sample period [s].
+    sensors : tuple of str
+        Plant outputs read, in the order of the measurement vector.
+    n_joints : int
+        Number of torques.
+    horizon : int
+        Prediction horizon N [samples].
+    tracking : tuple of str
+        Outputs the reference r sets (``theta1..n`` by default; ``ee_x, ee_y`` for end-effector
+        references) [rad or m, absolute].
+    Ad, Bd : numpy.ndarray, shapes (n_x, n_x), (n_x, n_joints)
+        ZOH-discretised design model (deviation variables).
+    Q, R, P : numpy.ndarray
+        Stage and terminal weights used.
+    K : numpy.ndarray, shape (n_joints, n_x)
+        LQR gain of (Ad, Bd, Q, R) (``control.dlqr``; the fallback law and the unconstrained MPC).
+    Nx, Nu : numpy.ndarray, shapes (n_x, n_t), (n_joints, n_t)
+        Steady-state maps (x_s, u_s) = (Nx, Nu) (r - r0), n_t = len(tracking).
+    torque_limit, torque_rate_limit : numpy.ndarray or None
+        |u_i| <= torque_limit_i [N m]; |u_i[k] - u_i[k-1]| <= torque_rate_limit_i dt [N m/s].
+    soft_limits, hard_limits : dict
+        {output name: limit} on absolute outputs (soft with slack, or hard).
+    soft_penalty : tuple of numpy.ndarray
+        (rho1, rho2) per soft-limited output: L1 and quadratic slack weights.
+    solver : str
+        CasADi QP plugin.
+    fallback : str
+        "lqr" or "shifted" (module docstring).
+    model : CoupledModel
+        The design model.
+    r0, u0, y0 : numpy.ndarray
+        Reference at the design point (``y0`` of the tracked outputs), design torque, sensor
+        values at the design point.
+    info : dict
+        Design data for reports.
+    """
+
+    name: str
+    dt: float
+    sensors: tuple[str, ...]
+    n_joints: int
+    horizon: int
+    tracking: tuple[str, ...]
+    Ad: np.ndarray = field(repr=False)
+    Bd: np.ndarray = field(repr=False)
+    Q: np.ndarray = field(repr=False)
+    R: np.ndarray = field(repr=False)
+    P: np.ndarray = field(repr=False)
+    K: np.ndarray = field(repr=False)
+    Nx: np.ndarray = field(repr=False)
+    Nu: np.ndarray = field(repr=False)
+    torque_limit: np.ndarray | None
+    torque_rate_limit: np.ndarray | None
+    soft_limits: dict
+    hard_limits: dict
+    soft_penalty: tuple = field(repr=False)
+    solver: str
+    fallback: str
+    shortcut: bool
+    initial_torque: np.ndarray | None = field(repr=False)
+    model: CoupledModel = field(repr=False)
+    r0: np.ndarray = field(repr=False)
+    u0: np.ndarray = field(repr=False)
+    y0: np.ndarray = field(repr=False)
+    info: dict = field(default_factory=dict, repr=False)
+    _kf: Any = field(repr=False, default=None)
+    _qp: Any = field(repr=False, default=None)
+    _qp_soft: Any = field(repr=False, default=None)
+
+    # -- contract ---------------------------------------------------------------------------
+    def start(self, y0, r0) -> MPCState:
+        """Initial running state from the first measurement ``y0`` (ordered as ``sensors``).
+
+        The a-priori estimate is the state that best explains ``y0`` (least squares); the
+        previous torque (reference of the rate limit) is ``initial_torque`` if given, else the
+        steady-state torque that holds the arm at ``r0``.
+        """
+        y0 = self._measurement(y0)
+        r0 = self._reference(r0)
+        if self.initial_torque is not None:
+            u_prev = self.initial_torque.copy()
+        else:
+            u_prev = self.u0 + self.Nu @ (r0 - self.r0)
+        return MPCState(x_hat=self._kf.initial(y0), u_prev=u_prev)
+
+    def step(self, state: MPCState, y, r) -> ControllerStep:
+        """One sample: Kalman correction with ``y``, MPC solve for reference ``r``, prediction."""
+        y = self._measurement(y)
+        r = self._reference(r)
+        x_post = self._kf.correct(state.x_hat, y)
+        sol = self._solve(x_post, r, state)
+        if sol.plan is not None:
+            plan, age = sol.plan, 0
+            z, lx, la = sol.z, sol.lam_x, sol.lam_a
+        else:  # keep the last good plan (for fallback="shifted"), one sample older
+            plan, age = state.plan, state.plan_age + 1
+            z, lx, la = state.z, state.lam_x, state.lam_a
+        x_pri = self._kf.predict(x_post, sol.u - self.u0)
+        new = MPCState(x_hat=x_pri, u_prev=sol.u, plan=plan, plan_age=age, z=z, lam_x=lx, lam_a=la,
+                       slack=sol.slack)
+        return ControllerStep(u=sol.u, state=new, status=sol.status)
+
+    # -- the optimisation problem -----------------------------------------------------------
+    def steady_state(self, r) -> tuple[np.ndarray, np.ndarray]:
+        """(x_s, u_s) for reference ``r`` (deviation state [model units], torque deviation [N m])."""
+        d = self._reference(r) - self.r0
+        return self.Nx @ d, self.Nu @ d
+
+    def solve(self, x, r, *, u_prev=None, warm_start: MPCState | None = None) -> MPCSolution:
+        """Solve the MPC problem from state ``x`` for reference ``r``.
+
+        Parameters
+        ----------
+        x : array_like, shape (n_x,)
+            State estimate, deviation from ``model.x0`` (the ``model.ss`` state) [rad, m, rad/s, m/s].
+        r : array_like, shape (n_t,)
+            Reference of the tracked outputs (absolute) [rad or m].
+        u_prev : array_like, shape (n_joints,), optional
+            Torque applied at the previous sample [N m] (for the rate limit); default: the
+            steady-state torque of ``r``.
+        warm_start : MPCState, optional
+            A running state whose last solution seeds the solver.
+
+        Returns
+        -------
+        MPCSolution
+        """
+        x = np.asarray(x, float)
+        if x.shape != (self.Ad.shape[0],) or not np.all(np.isfinite(x)):
+            raise ParameterError(f"x must be {self.Ad.shape[0]} finite state deviations, got shape {x.shape}")
+        r = self._reference(r)
+        if u_prev is None:
+            u_prev = self.u0 + self.Nu @ (r - self.r0)
+        u_prev = np.asarray(u_prev, float)
+        if u_prev.shape != (self.n_joints,) or not np.all(np.isfinite(u_prev)):
+            raise ParameterError(f"u_prev must be {self.n_joints} finite torques [N m], got {u_prev!r}")
+        st = warm_start if warm_start is not None else MPCState(x_hat=x, u_prev=u_prev)
+        st = MPCState(x_hat=x, u_prev=u_prev, plan=st.plan, plan_age=st.plan_age, z=st.z, lam_x=st.lam_x,
+                      lam_a=st.lam_a)
+        return self._solve(x, r, st)
+
+    def _solve(self, x, r, state: MPCState) -> MPCSolution:
+        d = r - self.r0
+        xs, us = self.Nx @ d, self.Nu @ d
+        e0 = x - xs
+        u_prev = state.u_prev
+        reasons = []
+        cond = self._qp
+        lo, hi = cond.first_move_bounds(us, u_prev)
+        if np.any(lo > hi):
+            i = int(np.argmax(lo - hi))
+            reasons.append(
+                f"infeasible: joint {i + 1} cannot reach the torque limit +/-{self.torque_limit[i]:.4g} N m "
+                f"from the previous torque {u_prev[i]:.4g} N m within the rate limit "
+                f"{self.torque_rate_limit[i]:.4g} N m/s"
+            )
+        else:
+            sol = self._run(cond, e0, xs, us, u_prev, state)
+            if sol is not None and not isinstance(sol, str):
+                return sol
+            reasons.append(sol)
+            if self._qp_soft is not None:
+                sol2 = self._run(self._qp_soft, e0, xs, us, u_prev, state)
+                if sol2 is not None and not isinstance(sol2, str):
+                    return MPCSolution(u=sol2.u, plan=sol2.plan, status=f"{reasons[0]}; fallback: soft output limits",
+                                       slack=sol2.slack, iterations=sol2.iterations, solver=sol2.solver)
+                reasons.append(f"soft fallback: {sol2}")
+        # last resort: a closed-form move inside the actuator limits
+        return self._fallback_move(e0, us, u_prev, state, "; ".join(reasons))
+
+    def _run(self, cond: _Condensed, e0, xs, us, u_prev, state: MPCState):
+        """Solve one condensed QP: an MPCSolution, or a string saying why not."""
+        cond.fill(e0, xs, us, u_prev)
+        qp = cond.qp
+        it = 0
+        used = self.solver
+        z = None
+        if self.shortcut:
+            z_unc, feasible = cond.unconstrained(e0)
+            if feasible:
+                z, lam_x, lam_a, used = z_unc, np.zeros(cond.nz), np.zeros(cond.m), "unconstrained"
+        if z is None:
+            if cond is self._qp and state.z is not None and state.z.size == cond.nz:
+                zz, lx, la = cond.shifted_guess(state.z, state.lam_x, state.lam_a)
+                qp.x0[:], qp.lam_x0[:], qp.lam_a0[:] = zz, lx, la
+            else:
+                qp.x0[:] = 0.0
+                qp.lam_x0[:] = 0.0
+                qp.lam_a0[:] = 0.0
+            ok, why, it = qp.solve()
+            if not ok:
+                return f"QP failed ({why})"
+            z, lam_x, lam_a = qp.x.copy(), qp.lam_x.copy(), qp.lam_a.copy()
+        nv, nu = cond.nv, cond.n_u
+        v = z[:nv].reshape(cond.N, nu)
+        plan = self.u0 + us + v
+        # guard against solver tolerance: the torque box is physical, never exceed it
+        if self.torque_limit is not None:
+            excess = np.max(np.abs(plan) - self.torque_limit)
+            if excess > 1e-6 * max(1.0, float(np.max(self.torque_limit))):
+                return f"QP solution violates the torque limit by {excess:.3g} N m"
+            plan = np.clip(plan, -self.torque_limit, self.torque_limit)
+        u = plan[0].copy()
+        if self.torque_rate_limit is not None:
+            rate = self.torque_rate_limit * self.dt
+            u = np.clip(u, u_prev - rate, u_prev + rate)
+            if self.torque_limit is not None:
+                u = np.clip(u, -self.torque_limit, self.torque_limit)
+        return MPCSolution(u=u, plan=plan, status="ok", slack=cond.slack_ratio(z), iterations=it, solver=used,
+                           z=z, lam_x=lam_x, lam_a=lam_a)
+
+    def _project(self, u, u_prev):
+        """Onto the actuator set: rate box, then the torque box (which wins where they conflict)."""
+        if self.torque_rate_limit is not None:
+            rate = self.torque_rate_limit * self.dt
+            u = np.clip(u, u_prev - rate, u_prev + rate)
+        if self.torque_limit is not None:
+            u = np.clip(u, -self.torque_limit, self.torque_limit)
+        return u
+
+    def _fallback_move(self, e0, us, u_prev, state, reason) -> MPCSolution:
+        if self.fallback == "shifted" and state.plan is not None and state.plan_age + 1 < state.plan.shape[0]:
+            u = self._project(state.plan[state.plan_age + 1].copy(), u_prev)
+            return MPCSolution(u=u, plan=None, status=f"{reason}; fallback: previous plan shifted", solver="shifted")
+        u = self._project(self.u0 + us - self.K @ e0, u_prev)
+        return MPCSolution(u=u, plan=None, status=f"{reason}; fallback: LQR within the actuator limits",
+                           solver="lqr")
+
+    # -- input checks -------------------------------------------------------------------------
+    def _measurement(self, y):
+        y = np.asarray(y, float).ravel()
+        if y.shape != (len(self.sensors),):
+            raise ParameterError(f"measurement must hold {len(self.sensors)} values ordered as {list(self.sensors)}, "
+                                 f"got shape {y.shape}")
+        return y
+
+    def _reference(self, r):
+        r = np.asarray(r, float).ravel()
+        n = len(self.tracking)
+        if r.size == 1 and n > 1:
+            r = np.full(n, float(r[0]))
+        if r.shape != (n,) or not np.all(np.isfinite(r)):
+            raise ParameterError(f"reference must be {n} finite values for {list(self.tracking)}, got {r!r}")
+        return r
+
+
+def _default_sensors(n: int) -> tuple[str, ...]:
+    """Hub encoders and joint strain gauges. No hub tachometers on purpose: feeding the hub rate back
+    at dt = 0.01 s destabilises the hub-on-spring modes a 2-mode design model does not contain
+    (they sit above the Nyquist frequency); the angles and joint deflections do not."""
+    return tuple(f"theta{i + 1}" for i in range(n)) + tuple(f"joint_deflection{i + 1}" for i in range(n))
+
+
+def _tracking_outputs(tracking, n: int) -> tuple[str, ...]:
+    if isinstance(tracking, str):
+        if tracking == "joints":
+            return tuple(f"theta{i + 1}" for i in range(n))
+        if tracking == "end_effector":
+            if n != 2:
+                raise ParameterError(
+                    f"tracking='end_effector' sets (ee_x, ee_y) with the torques of a two-link arm; this arm has "
+                    f"{n} joints: pass tracking=<{n} output names> instead"
+                )
+            return ("ee_x", "ee_y")
+        raise ParameterError(f"tracking must be 'joints', 'end_effector' or {n} output names, got {tracking!r}")
+    names = tuple(tracking)
+    if len(names) != n:
+        raise ParameterError(f"tracking needs one output per joint ({n}), got {names!r}")
+    return names
+
+
+def linear_mpc(model: CoupledModel, *, dt: float, horizon: int, Q, R, P=None, torque_limit=None,
+               torque_rate_limit=None, soft_limits=None, hard_limits=None, soft_penalty=None,
+               slack: str = "horizon", sensors=None, observer=None, tracking="joints", solver: str = "auto",
+               solver_options: dict | None = None, fallback: str = "lqr", shortcut: bool = True,
+               initial_torque=None) -> LinearMPC:
+    """Linear MPC on the ZOH-discretised coupled model (see the module docstring for the problem).
+
+    Parameters
+    ----------
+    model : CoupledModel
+        Design model (deviation variables about its operating point).
+    dt : float
+        Sample period [s] (ZOH discretisation, ``control.c2d``).
+    horizon : int
+        Prediction horizon N [samples] (N dt seconds).
+    Q : array_like or dict
+        State weight (as :func:`~flexctrl.controllers.lqr.lqr_design`: (n_x, n_x) matrix, n_x
+        diagonal, scalar, or {output name: weight} meaning sum w C_y' C_y).
+    R : array_like
+        Torque weight [1/(N m)^2]: scalar, n_joints diagonal, or matrix; positive definite.
+    P : array_like, optional
+        Terminal weight (n_x, n_x); default: the DARE solution of (Ad, Bd, Q, R), which makes the
+        unconstrained MPC equal to the LQR.
+    torque_limit : float or array_like, optional
+        |u_i| <= torque_limit_i [N m] (hard, on the absolute torque).
+    torque_rate_limit : float or array_like, optional
+        |u_i[k] - u_i[k-1]| <= torque_rate_limit_i * dt [N m/s] (hard), including the first move
+        relative to the previous torque.
+    soft_limits : dict, optional
+        {output name: limit} on absolute outputs, e.g. ``{"joint_deflection1": 0.05}`` [rad] or
+        ``{"base_curvature2": 0.5}`` [1/m], enforced softly at stages 1..N.
+    hard_limits : dict, optional
+        Same, enforced as hard constraints (if they make the QP infeasible, the step falls back
+        to the soft version and says so in its status).
+    soft_penalty : tuple (rho1, rho2), optional
+        L1 and quadratic slack weights (scalars or one per soft output) in the QP's cost units
+        per output unit (rho1) and per output unit squared (rho2); both > 0. Default:
+        rho1_j = 100 N hbar ubar / gbar_j and rho2_j = 1e4 hbar / gbar_j^2, with hbar the mean
+        diagonal of the condensed Hessian (cost per N m^2 of one torque sample), gbar_j the largest
+        sensitivity of output j to one torque sample and ubar the torque limit (1 N m without).
+        rho1 must exceed the multipliers of the hard problem for the penalty to be exact; the
+        default leaves a wide margin for the arms in the tests (checked there).
+    slack : {"horizon", "stage"}
+        One slack per soft output (on the largest violation over the horizon; smallest QP) or one
+        per output and stage.
+    sensors : sequence of str, optional
+        Outputs the controller reads; default: ``theta{i}`` and ``joint_deflection{i}`` of every
+        joint (encoders and joint strain gauges; no hub-rate sensors, see the module notes).
+    observer : dict, optional
+        Kalman filter noise model: ``process_noise`` [(N m)^2] (default 1e-2),
+        ``measurement_noise`` [sensor unit^2] (default 1e-4), ``state_noise`` (1e-10), as in
+        :func:`~flexctrl.controllers.lqr.lqg`. The default trusts the model more than ``lqg``'s
+        (1e-6): with 1e-6, or with hub-rate sensors, the loop designed on 2 modes per link goes
+        unstable on the 3-mode two-link arm at dt = 0.01 s (the missing hub-on-spring modes near
+        610 and 820 rad/s alias below the Nyquist frequency).
+    tracking : "joints", "end_effector" or sequence of str
+        What the reference sets: joint angles (default), the end effector (ee_x, ee_y) [m]
+        (two-link arms; through the linearised kinematics at the design point), or n_joints
+        named outputs.
+    solver : str
+        "auto" (= "daqp") or a key of :data:`QP_SOLVERS`.
+    solver_options : dict, optional
+        Extra CasADi options for the QP plugin (merged over :data:`QP_SOLVERS`).
+    fallback : {"lqr", "shifted"}
+        Torque used when the QP fails (module docstring).
+    shortcut : bool
+        Skip the solver when the unconstrained minimiser is feasible (exact; module docstring).
+    initial_torque : array_like, optional
+        Torque applied before the first sample [N m] (the rate limit's first reference); default:
+        the steady-state torque of the first reference.
+
+    Returns
+    -------
+    LinearMPC
+
+    Raises
+    ------
+    ParameterError
+        For a wrong model, dimension, weight, limit, solver name or option.
+    SolverError
+        If the Riccati equation for P has no stabilising solution.
+    """
+    _check_model(model)
+    dt = _check_dt(dt)
+    N = _check_horizon(horizon)
+    ss = model.ss
+    n_x, n = ss.nstates, ss.ninputs
+    Qm = _symmetric_weight("Q", Q, n_x, ss)
+    Rm = _symmetric_weight("R", R, n, definite=True)
+    sysd = control.c2d(ss, dt, method="zoh")
+    Ad, Bd = np.asarray(sysd.A), np.asarray(sysd.B)
+    try:
+        K, S, _ = control.dlqr(Ad, Bd, Qm, Rm)
+    except Exception as exc:
+        raise SolverError(
+            f"the discrete Riccati equation of (Ad, Bd, Q, R) has no stabilising solution ({exc}); Q must "
+            "make every unstable or marginal mode observable (weight the joint angles)"
+        ) from exc
+    K = np.asarray(K)
+    if P is None:
+        Pm = np.asarray(S)
+        Pm = 0.5 * (Pm + Pm.T)
+    else:
+        Pm = _symmetric_weight("P", P, n_x)
+    tl = _positive_vector("torque_limit", torque_limit, n, unit="N m")
+    rl = _positive_vector("torque_rate_limit", torque_rate_limit, n, unit="N m/s")
+    if slack not in ("horizon", "stage"):
+        raise ParameterError(f"slack must be 'horizon' or 'stage', got {slack!r}")
+    if fallback not in ("lqr", "shifted"):
+        raise ParameterError(f"fallback must be 'lqr' or 'shifted', got {fallback!r}")
+    if solver == "auto":
+        solver = _DEFAULT_SOLVER
+    if solver not in QP_SOLVERS:
+        raise ParameterError(f"solver must be 'auto' or one of {sorted(QP_SOLVERS)}, got {solver!r}")
+    if solver_options is not None and not isinstance(solver_options, dict):
+        raise ParameterError(f"solver_options must be a dict of CasADi options, got {type(solver_options).__name__}")
+    u0 = np.asarray(model.u0, float)
+    it = None
+    if initial_torque is not None:
+        it = np.asarray(initial_torque, float)
+        if it.ndim == 0:
+            it = np.full(n, float(it))
+        if it.shape != (n,) or not np.all(np.isfinite(it)):
+            raise ParameterError(f"initial_torque must be {n} finite torques [N m], got {initial_torque!r}")
+
+    # tracking: steady state of the reference (as lqr.py for joint angles)
+    track = _tracking_outputs(tracking, n)
+    rows_t = sensor_rows(ss, track)
+    A, B = np.asarray(ss.A), np.asarray(ss.B)
+    Ct = np.asarray(ss.C)[rows_t]
+    Mss = np.block([[A, B], [Ct, np.zeros((len(track), n))]])
+    rhs = np.vstack([np.zeros((n_x, len(track))), np.eye(len(track))])
+    Nsol = np.linalg.lstsq(Mss, rhs, rcond=None)[0]
+    if not np.allclose(Mss @ Nsol, rhs, atol=1e-8 * max(1.0, np.abs(Mss).max())):
+        raise ParameterError(f"the outputs {list(track)} cannot be held at an arbitrary steady state by the torques "
+                             "(the steady-state equations are singular, e.g. the end effector of a stretched arm); choose "
+                             "another design configuration or other tracked outputs")
+    Nx, Nu = Nsol[:n_x], Nsol[n_x:]
+    r0 = np.asarray(model.y0, float)[rows_t]
+
+    soft = _output_limits("soft_limits", soft_limits, ss, y0=model.y0)
+    hard = _output_limits("hard_limits", hard_limits, ss, y0=model.y0)
+    ns = len(soft[0])
+    if ns and soft_penalty is not None:
+        try:
+            rho1, rho2 = soft_penalty
+        except (TypeError, ValueError):
+            raise ParameterError(f"soft_penalty must be a pair (rho1, rho2), got {soft_penalty!r}") from None
+        try:
+            rho1 = np.broadcast_to(np.asarray(rho1, float), (ns,)).copy()
+            rho2 = np.broadcast_to(np.asarray(rho2, float), (ns,)).copy()
+        except ValueError:
+            raise ParameterError(f"soft_penalty entries must be scalars or {ns} values (one per soft output), "
+                                 f"got {soft_penalty!r}") from None
+        if not (np.all(np.isfinite(rho1)) and np.all(rho1 > 0) and np.all(np.isfinite(rho2)) and np.all(rho2 > 0)):
+            raise ParameterError(f"soft_penalty (rho1, rho2) must be finite and > 0 (rho2 keeps the QP strictly "
+                                 f"convex), got {soft_penalty!r}")
+    else:
+        rho1 = np.full(ns, np.nan)
+        rho2 = np.full(ns, np.nan)
+    if sensors is None:
+        sensors = _default_sensors(n)
+    sensors = tuple(sensors)
+    if not sensors:
+        raise ParameterError("sensors must name at least one model output, e.g. ('theta1',)")
+    kf = _kalman_filter(Ad, Bd, ss, sensors, model.y0, observer)
+
+    common = dict(A=Ad, B=Bd, Q=Qm, R=Rm, P=Pm, N=N, u_abs_offset=u0, torque_limit=tl,
+                  rate=None if rl is None else rl * dt, soft=soft, slack=slack, rho1=rho1, rho2=rho2,
+                  solver=solver, solver_options=solver_options)
+    qp = _Condensed(hard=hard, name="linear_mpc_qp", **common)
+    qp_soft = None
+    if hard[0]:
+        # the documented fallback for infeasible hard output limits: the same limits, soft
+        names = soft[0] + hard[0]
+        merged = (names, np.vstack([soft[1], hard[1]]), np.concatenate([soft[2], hard[2]]),
+                  np.concatenate([soft[3], hard[3]]))
+        r1 = np.concatenate([qp.rho1, np.full(len(hard[0]), np.nan)])
+        r2 = np.concatenate([qp.rho2, np.full(len(hard[0]), np.nan)])
+        common2 = dict(common, soft=merged, rho1=r1, rho2=r2)
+        qp_soft = _Condensed(hard=_output_limits("hard_limits", None, ss, y0=model.y0), name="linear_mpc_qp_soft",
+                             **common2)
+    info = dict(K=K.tolist(), P_is_dare=P is None, horizon=N, solver=solver, slack=slack,
+                closed_loop_poles=np.linalg.eigvals(Ad - Bd @ K).tolist(),
+                observer_poles=kf.poles.tolist(), n_variables=qp.nz, n_constraints=qp.m)
+    return LinearMPC(
+        name="linear MPC", dt=dt, sensors=sensors, n_joints=n, horizon=N, tracking=track, Ad=Ad, Bd=Bd, Q=Qm, R=Rm,
+        P=Pm, K=K, Nx=Nx, Nu=Nu, torque_limit=tl, torque_rate_limit=rl,
+        soft_limits=dict(zip(soft[0], soft[2].tolist())), hard_limits=dict(zip(hard[0], hard[2].tolist())),
+        soft_penalty=(qp.rho1, qp.rho2), solver=solver, fallback=fallback, shortcut=bool(shortcut), initial_torque=it,
+        model=model, r0=r0, u0=u0, y0=kf.y0, info=info, _kf=kf, _qp=qp, _qp_soft=qp_soft,
+    )

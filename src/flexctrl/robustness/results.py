@@ -1,0 +1,364 @@
+"""Sweep results: the resumable results file (JSON lines) and the :class:`SweepResult` object.
+
+Results file
+------------
+One JSON document per line (Python's ``json``; undefined and unbounded metrics are written as the
+``NaN`` and ``Infinity`` tokens Python reads back). The first line is the header::
+
+    {"flexctrl_sweep": 1, "identity": "<sha256 of the sweep's arguments>", "kind": "1d", "arguments": {...}}
+
+then one line per finished sample, in completion order, each holding the sample's ``index`` (its
+position in the sweep's sample list), the Monte Carlo ``seed`` where there is one, the stiffnesses
+``sigma<j>`` [N m/rad] and the metrics. A line is written with a single unbuffered ``os.write``
+as soon as its sample is in (so a killed process loses nothing it finished), and the file is
+``fsync``-ed after every completed task (a chunk of samples; ``chunk_size=1`` syncs every row).
+
+On restart with the same arguments the rows present are kept and only the missing samples are
+computed; a torn last line (a write cut short) is detected (no newline, or not JSON) and cut off.
+A restart with different arguments (another identity) is refused. The final table is sorted by
+``index``, so an interrupted-and-resumed sweep returns exactly the table of an uninterrupted one.
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import json
+import math
+import os
+import tempfile
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from ..errors import ParameterError
+
+__all__ = ["SweepResult", "ResultsFile", "read_results", "FORMAT_VERSION"]
+
+FORMAT_VERSION = 1
+
+
+def _dumps(obj) -> str:
+    return json.dumps(obj, sort_keys=False, allow_nan=True, separators=(",", ":"))
+
+
+class ResultsFile:
+    """Append-only, resumable JSON-lines results file of one sweep (see module docstring).
+
+    Parameters
+    ----------
+    path : str or os.PathLike
+        File to create or resume.
+    identity : str
+        The sweep's identity (hash of its arguments).
+    header : dict
+        Header fields (``kind``, ``arguments``); ``flexctrl_sweep`` and ``identity`` are added.
+
+    Raises
+    ------
+    ParameterError
+        The file belongs to a sweep with other arguments, is not a flexctrl results file, is
+        corrupt before its last line, or is being written by another process.
+    """
+
+    def __init__(self, path, identity: str, header: dict):
+        self.path = os.fspath(path)
+        self.identity = identity
+        self._fd = None
+        self.rows: list[dict] = []
+        self.discarded_torn_line = False
+        header = {"flexctrl_sweep": FORMAT_VERSION, "identity": identity, **header}
+        d = os.path.dirname(os.path.abspath(self.path))
+        if not os.path.isdir(d):
+            raise ParameterError(f"results: directory {d!r} does not exist; create it or choose another path")
+        fd = os.open(self.path, os.O_RDWR | os.O_CREAT, 0o644)
+        try:
+            self._lock(fd)
+            data = b""
+            while True:
+                chunk = os.read(fd, 1 << 20)
+                if not chunk:
+                    break
+                data += chunk
+            good_end = self._parse(data)
+            if good_end < len(data):
+                os.ftruncate(fd, good_end)
+                self.discarded_torn_line = True
+            if good_end == 0:
+                os.lseek(fd, 0, os.SEEK_SET)
+                os.write(fd, (_dumps(header) + "\n").encode())
+                os.fsync(fd)
+            os.lseek(fd, 0, os.SEEK_END)
+        except BaseException:
+            os.close(fd)
+            raise
+        self._fd = fd
+
+    @staticmethod
+    def _lock(fd):
+        try:
+            import fcntl
+        except ImportError:  # pragma: no cover - not POSIX: no advisory lock
+            return
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except OSError:
+            raise ParameterError(
+                "results: the file is being written by another running sweep; wait for it to finish or use "
+                "another path"
+            ) from None
+
+    def _parse(self, data: bytes) -> int:
+        """Read header and rows; return the byte offset where valid content ends."""
+        lines = data.split(b"\n")
+        tail = lines.pop()  # bytes after the last newline: empty, or a torn line
+        if not lines:
+            return 0  # empty file, or only a torn header: start afresh
+        try:
+            head = json.loads(lines[0])
+        except ValueError:
+            head = None
+        if not isinstance(head, dict) or "flexctrl_sweep" not in head:
+            raise ParameterError(
+                f"results: {self.path!r} exists and is not a flexctrl sweep results file; pass a new path or "
+                "delete the file"
+            )
+        if head.get("identity") != self.identity:
+            raise ParameterError(
+                f"results: {self.path!r} was written by a sweep with different arguments (identity "
+                f"{str(head.get('identity'))[:16]}..., these arguments give {self.identity[:16]}...); resume it "
+                "with its original arguments, or pass a new results path (or delete the file) to start afresh"
+            )
+        end = len(lines[0]) + 1
+        rows = []
+        for k, line in enumerate(lines[1:], start=2):
+            try:
+                row = json.loads(line)
+                if not isinstance(row, dict) or "index" not in row:
+                    raise ValueError
+            except ValueError:
+                if k == len(lines) and not tail:
+                    # the last line is unreadable although complete: a row and its newline are
+                    # one write, so this is not expected from a crash, but it is the last line:
+                    # discard it like a torn one
+                    self.rows = rows
+                    return end
+                raise ParameterError(
+                    f"results: line {k} of {self.path!r} is not a result row (the file is corrupt before its "
+                    "last line, which a crash cannot cause); delete it or pass a new path"
+                ) from None
+            rows.append(row)
+            end += len(line) + 1
+        self.rows = rows
+        return end
+
+    def append(self, rows) -> None:
+        """Write rows, one ``os.write`` each (unbuffered: in the OS as soon as written)."""
+        for row in rows:
+            os.write(self._fd, (_dumps(row) + "\n").encode())
+
+    def sync(self) -> None:
+        """fsync the file (after each completed task)."""
+        os.fsync(self._fd)
+
+    def close(self) -> None:
+        """Sync and close (idempotent)."""
+        if self._fd is not None:
+            try:
+                os.fsync(self._fd)
+            finally:
+                os.close(self._fd)
+                self._fd = None
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.close()
+
+
+def read_results(path) -> tuple[dict, list[dict]]:
+    """The header and the rows (sorted by ``index``) of a results file; a torn last line is ignored."""
+    with open(path, "rb") as f:
+        data = f.read()
+    lines = data.split(b"\n")
+    lines.pop()
+    if not lines:
+        raise ParameterError(f"{os.fspath(path)!r} holds no complete header line")
+    head = json.loads(lines[0])
+    if not isinstance(head, dict) or "flexctrl_sweep" not in head:
+        raise ParameterError(f"{os.fspath(path)!r} is not a flexctrl sweep results file")
+    rows = []
+    for line in lines[1:]:
+        try:
+            rows.append(json.loads(line))
+        except ValueError:
+            break
+    rows.sort(key=lambda r: r["index"])
+    return head, rows
+
+
+def _wilson(k: int, n: int, z: float = 1.959963984540054) -> tuple[float, float]:
+    if n == 0:
+        return (math.nan, math.nan)
+    p = k / n
+    den = 1 + z * z / n
+    c = (p + z * z / (2 * n)) / den
+    h = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / den
+    return (max(0.0, c - h), min(1.0, c + h))
+
+
+_NOT_METRICS = ("index", "seed", "stable")
+
+
+@dataclass(frozen=True, eq=False)
+class SweepResult:
+    """The table of a robustness sweep and what it was computed from.
+
+    Attributes
+    ----------
+    kind : str
+        ``"1d"``, ``"2d"``, ``"monte_carlo"`` or ``"shaper"``.
+    rows : tuple of dict
+        One row per sample, sorted by ``index`` (the columns are described in
+        :func:`~flexctrl.robustness.evaluate_sample`; sweeps add ``index``, ``seed`` and the
+        shaper columns ``shaper_<name>``, ``shaper_<name>_V<k>``, ``shaper_<name>_omega<k>``).
+    joints : tuple of int
+        0-based indices of the joints whose stiffness varies.
+    nominal : tuple of float
+        Their design stiffnesses sigma_0 [N m/rad].
+    stiffness : numpy.ndarray, shape (n_samples, len(joints))
+        The samples [N m/rad], row k is sample ``index`` k.
+    identity : str
+        SHA-256 of the sweep's arguments (the results file's header holds it).
+    arguments : dict
+        The JSON description the identity hashes.
+    grid_shape : tuple of int or None
+        (n_1, n_2) of a 2-D sweep (sample index = i_1 n_2 + i_2), else None.
+    interval : StabilityInterval or None
+        Exact stability interval of a 1-D sweep (None if not requested).
+    controller_name : str
+    path : str or None
+        Results file.
+    n_computed, n_resumed : int
+        Samples computed by this call, and found already done in the results file.
+    """
+
+    kind: str
+    rows: tuple
+    joints: tuple
+    nominal: tuple
+    stiffness: np.ndarray
+    identity: str
+    arguments: dict = field(repr=False)
+    grid_shape: tuple | None = None
+    interval: object = None
+    controller_name: str = ""
+    path: str | None = None
+    n_computed: int = 0
+    n_resumed: int = 0
+
+    @property
+    def n_samples(self) -> int:
+        """Number of samples."""
+        return len(self.rows)
+
+    @property
+    def column_names(self) -> tuple[str, ...]:
+        """Columns in order of first appearance."""
+        names: dict[str, None] = {}
+        for r in self.rows:
+            for k in r:
+                names.setdefault(k, None)
+        return tuple(names)
+
+    def column(self, name: str) -> np.ndarray:
+        """One column as an array (float, NaN where a row lacks it; bool for ``stable``)."""
+        if name not in self.column_names:
+            raise ParameterError(f"no column {name!r}; columns are {list(self.column_names)}")
+        if name == "stable":
+            return np.array([bool(r.get(name, False)) for r in self.rows])
+        if name in ("index", "seed"):
+            return np.array([int(r[name]) for r in self.rows])
+        return np.array([float(r.get(name, math.nan)) for r in self.rows])
+
+    @property
+    def columns(self) -> dict[str, np.ndarray]:
+        """All columns as arrays (see :meth:`column`)."""
+        return {k: self.column(k) for k in self.column_names}
+
+    @property
+    def stable(self) -> np.ndarray:
+        """Stability flag of each sample."""
+        return self.column("stable") if "stable" in self.column_names else np.zeros(self.n_samples, bool)
+
+    def grid(self, name: str) -> np.ndarray:
+        """Column ``name`` of a 2-D sweep as an array of shape ``grid_shape``."""
+        if self.grid_shape is None:
+            raise ParameterError(f"grid() needs a 2-D sweep, this is a {self.kind!r} sweep")
+        return self.column(name).reshape(self.grid_shape)
+
+    def summary(self, percentiles=(5.0, 50.0, 95.0)) -> dict:
+        """Fraction stable (with a 95 % Wilson interval) and percentiles of every metric.
+
+        Metric percentiles are over the stable samples' finite values (an unstable loop has no
+        settling time or margins); ``n`` counts them. Stiffness percentiles are over all samples.
+        """
+        pct = tuple(float(p) for p in percentiles)
+        if not all(0.0 <= p <= 100.0 for p in pct):
+            raise ParameterError(f"percentiles must lie in [0, 100], got {percentiles!r}")
+        n = self.n_samples
+        out: dict = {"kind": self.kind, "controller": self.controller_name, "n_samples": n}
+        if "stable" in self.column_names:
+            st = self.stable
+            k = int(st.sum())
+            out.update(n_stable=k, fraction_stable=(k / n) if n else math.nan, fraction_stable_ci95=_wilson(k, n))
+        else:
+            st = np.ones(n, bool)
+        if self.interval is not None:
+            out["stability_interval"] = {"lower": self.interval.lower, "upper": self.interval.upper}
+        metrics = {}
+        for name in self.column_names:
+            if name in _NOT_METRICS:
+                continue
+            v = self.column(name)
+            sel = v if name.startswith("sigma") else v[st]
+            sel = sel[np.isfinite(sel)]
+            entry = {"n": int(sel.size)}
+            if sel.size:
+                entry.update({f"p{p:g}": float(np.percentile(sel, p)) for p in pct})
+                entry.update(min=float(sel.min()), max=float(sel.max()), mean=float(sel.mean()))
+            metrics[name] = entry
+        out["metrics"] = metrics
+        return out
+
+    def to_csv(self, path) -> None:
+        """Write the table as CSV, atomically (temporary file in the same directory, then rename)."""
+        path = os.fspath(path)
+        d = os.path.dirname(os.path.abspath(path))
+        names = self.column_names
+        buf = io.StringIO()
+        w = csv.writer(buf, lineterminator="\n")
+        w.writerow(names)
+        for r in self.rows:
+            w.writerow(["" if k not in r else (repr(float(r[k])) if isinstance(r[k], float) else r[k])
+                        for k in names])
+        fd, tmp = tempfile.mkstemp(prefix=".tmp-", suffix=".csv", dir=d)
+        try:
+            with os.fdopen(fd, "w", newline="") as f:
+                f.write(buf.getvalue())
+                f.flush()
+                os.fsync(f.fileno())
+            os.replace(tmp, path)
+        except BaseException:
+            if os.path.exists(tmp):
+                os.remove(tmp)
+            raise
+        try:  # make the rename durable
+            dfd = os.open(d, os.O_RDONLY)
+            try:
+                os.fsync(dfd)
+            finally:
+                os.close(dfd)
+        except OSError:  # pragma: no cover - some filesystems refuse fsync on directories
+            pass

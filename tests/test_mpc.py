@@ -1,0 +1,398 @@
+"""Linear and nonlinear MPC (controllers/mpc.py, controllers/nmpc.py).
+
+References independent of the code under test:
+
+* the LQR of ``control.dlqr`` on the ZOH model of ``control.c2d`` (with no constraint active the
+  MPC's first move must equal it), and the steady-state maps of ``lqr_design``;
+* the actuator limits themselves (checked on every commanded torque of closed-loop runs, and by
+  ``metrics(...).torque_violations``);
+* finite differences of the RK4 map (for the NMPC's analytic sensitivities);
+* IPOPT on the multiple-shooting NLP (the real-time iteration, iterated, must reach its optimum).
+
+Closed-loop runs use the two-link test arm; the robustness runs design on 2 modes per link and
+run on the nonlinear arm with 3 modes per link, reading only hub angles and joint deflections.
+"""
+
+from __future__ import annotations
+
+import casadi as ca
+import control
+import numpy as np
+import pytest
+
+from flexctrl.controllers.lqr import lqr_design
+from flexctrl.controllers.mpc import QP_SOLVERS, LinearMPC, MPCState, linear_mpc
+from flexctrl.controllers.nmpc import NMPCState, extended_kalman_filter, nonlinear_mpc
+from flexctrl.errors import ParameterError
+from flexctrl.models.arm import arm_dynamics
+from flexctrl.models.linearize import coupled_model
+from flexctrl.params import Arm, Link, Payload
+from flexctrl.simulate import Maneuver, metrics, simulate
+
+DT = 0.01
+N = 50
+LIMIT = 2.0  # N m: active during the test move
+Q_OUT = {"theta1": 1e4, "theta2": 1e4, "theta1_dot": 1.0, "theta2_dot": 1.0,
+         "tip_deflection1": 1e5, "tip_deflection2": 1e5}
+R = 1e-2
+MOVE = Maneuver(start=(0.0, 0.0), goal=(0.5, -0.3), duration=0.3)
+
+
+def two_link_arm() -> Arm:
+    return Arm(
+        links=(
+            Link(length=0.5, flexural_rigidity=10.0, linear_density=1.0, joint_stiffness=200.0,
+                 hub_inertia=0.01, damping_ratio=0.01),
+            Link(length=0.4, flexural_rigidity=5.0, linear_density=0.8, joint_stiffness=100.0,
+                 hub_inertia=0.005, hub_mass=0.5, damping_ratio=0.01),
+        ),
+        payload=Payload(mass=0.2, inertia=1e-4, offset=0.02),
+    )
+
+
+@pytest.fixture(scope="module")
+def arm():
+    return two_link_arm()
+
+
+@pytest.fixture(scope="module")
+def model(arm):
+    return coupled_model(arm, (0.0, 0.0), n_modes=2)
+
+
+@pytest.fixture(scope="module")
+def truth(arm):
+    return arm_dynamics(arm, n_modes=3)
+
+
+@pytest.fixture(scope="module")
+def design_dynamics(arm):
+    return arm_dynamics(arm, n_modes=2)
+
+
+@pytest.fixture(scope="module")
+def mpc_limited(model):
+    return linear_mpc(model, dt=DT, horizon=N, Q=Q_OUT, R=R, torque_limit=LIMIT)
+
+
+@pytest.fixture(scope="module")
+def nmpc(design_dynamics):
+    return nonlinear_mpc(design_dynamics, dt=DT, horizon=N, Q=Q_OUT, R=R, torque_limit=LIMIT)
+
+
+def _q_matrix(model):
+    C = np.asarray(model.ss.C)
+    names = list(model.ss.output_labels)
+    Qm = sum(w * np.outer(C[names.index(k)], C[names.index(k)]) for k, w in Q_OUT.items())
+    return 0.5 * (Qm + Qm.T)
+
+
+# --------------------------------------------------------------------------------------------
+# Linear MPC: unconstrained = LQR
+# --------------------------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("shortcut", [True, False])
+def test_unconstrained_first_move_is_the_dlqr_move(model, shortcut):
+    """No constraint active, P = DARE: u_0 = u0 + u_s - K (x - x_s) with K from control.dlqr."""
+    Qm = _q_matrix(model)
+    sysd = control.c2d(model.ss, DT, method="zoh")
+    K, _, _ = control.dlqr(np.asarray(sysd.A), np.asarray(sysd.B), Qm, R * np.eye(2))
+    des = lqr_design(model, Qm, R, dt=DT)
+    # torque limits present but far away: the solver path sees bounds, none active
+    ctrl = linear_mpc(model, dt=DT, horizon=N, Q=Q_OUT, R=R, torque_limit=1e3, shortcut=shortcut)
+    rng = np.random.default_rng(7)
+    for _ in range(5):
+        x = rng.normal(size=model.ss.nstates) * np.r_[np.full(6, 1e-2), np.full(6, 1e-1)]
+        r = rng.normal(size=2) * 0.1
+        sol = ctrl.solve(x, r)
+        xs, us = des.Nx @ r, des.Nu @ r
+        u_lqr = np.asarray(model.u0) + us - np.asarray(K) @ (x - xs)
+        assert sol.status == "ok"
+        assert sol.solver == ("unconstrained" if shortcut else "daqp")
+        np.testing.assert_allclose(sol.u, u_lqr, rtol=1e-6, atol=1e-9 * np.abs(u_lqr).max())
+
+
+@pytest.mark.parametrize("solver", ["qpoases", "qrqp", "osqp"])
+def test_other_qp_solvers_agree_unconstrained(model, solver):
+    if not ca.has_conic(solver):
+        pytest.skip(f"{solver} not in this CasADi build")
+    ctrl = linear_mpc(model, dt=DT, horizon=N, Q=Q_OUT, R=R, torque_limit=1e3, shortcut=False, solver=solver)
+    x = np.r_[0.01, -0.02, np.zeros(10)]
+    sol = ctrl.solve(x, [0.0, 0.0])
+    u_lqr = -ctrl.K @ x
+    assert sol.ok and sol.solver == solver
+    np.testing.assert_allclose(sol.u, u_lqr, rtol=1e-6, atol=1e-9)
+
+
+def test_constrained_shortcut_and_solver_agree(model, mpc_limited):
+    """With bounds active the shortcut must hand over to the solver (same plan either way)."""
+    off = linear_mpc(model, dt=DT, horizon=N, Q=Q_OUT, R=R, torque_limit=LIMIT, shortcut=False)
+    x = np.r_[-0.5, 0.3, np.zeros(10)]
+    a, b = mpc_limited.solve(x, [0.0, 0.0]), off.solve(x, [0.0, 0.0])
+    assert a.ok and b.ok and a.solver == "daqp"
+    assert np.max(np.abs(a.plan)) == pytest.approx(LIMIT)
+    np.testing.assert_allclose(a.plan, b.plan, atol=1e-9)
+
+
+# --------------------------------------------------------------------------------------------
+# Linear MPC: limits in closed loop
+# --------------------------------------------------------------------------------------------
+
+
+def test_torque_limits_hold_in_closed_loop(model, mpc_limited):
+    res = simulate(mpc_limited, model, t_final=2.0, reference=MOVE, torque_limit=LIMIT)
+    m = metrics(res, goal=MOVE.goal, t_move=MOVE.duration)
+    assert np.max(np.abs(res.u_command)) <= LIMIT
+    assert np.max(np.abs(res.u_command)) == pytest.approx(LIMIT)  # the limit is active
+    assert m.torque_violations == 0 and m.failed_steps == 0
+    assert all(np.isfinite(m.settling_time)) and max(m.settling_time) < 1.6
+
+
+def test_rate_limit_holds_in_closed_loop(model):
+    rate = 40.0  # N m/s: 0.4 N m per sample
+    ctrl = linear_mpc(model, dt=DT, horizon=N, Q=Q_OUT, R=R, torque_limit=LIMIT, torque_rate_limit=rate)
+    res = simulate(ctrl, model, t_final=1.5, reference=MOVE, torque_limit=LIMIT)
+    du = np.diff(np.vstack([np.zeros(2), res.u_command]), axis=0)  # starts from the holding torque 0
+    assert np.max(np.abs(du)) <= rate * DT * (1 + 1e-9)
+    assert np.max(np.abs(du)) == pytest.approx(rate * DT)
+    assert metrics(res, goal=MOVE.goal, t_move=MOVE.duration).failed_steps == 0
+
+
+def test_impossible_rate_limit_is_reported_with_the_lqr_fallback(model):
+    """Previous torque 5 N m, limit 2 N m, 0.1 N m per sample: infeasible for ~30 samples."""
+    ctrl = linear_mpc(model, dt=DT, horizon=N, Q=Q_OUT, R=R, torque_limit=LIMIT, torque_rate_limit=10.0,
+                      initial_torque=[5.0, 0.0])
+    res = simulate(ctrl, model, t_final=1.0, reference=MOVE, torque_limit=LIMIT)
+    bad = [s for s in res.status if s != "ok"]
+    assert len(bad) > 0 and all("infeasible" in s and "fallback: LQR" in s for s in bad)
+    assert res.status[-1] == "ok"  # the plan resumes once the torque is back inside the box
+    assert np.max(np.abs(res.u_command)) <= LIMIT  # the torque box wins over the rate box
+    m = metrics(res, goal=MOVE.goal, t_move=MOVE.duration)
+    assert m.torque_violations == 0 and m.failed_steps == len(bad)
+
+
+def test_infeasible_hard_output_limit_falls_back_to_soft(model):
+    ctrl = linear_mpc(model, dt=DT, horizon=N, Q=Q_OUT, R=R, torque_limit=LIMIT,
+                      hard_limits={"joint_deflection1": 0.01})
+    c = np.asarray(model.ss.C)[list(model.ss.output_labels).index("joint_deflection1")]
+    x = np.zeros(12)
+    x[8:10] = 30.0 * np.sign(c[2:4])  # link 1 bending fast: its joint deflection grows whatever the torque
+    free = c @ ctrl.Ad @ x
+    reach = np.sum(np.abs(c @ ctrl.Bd)) * LIMIT
+    assert abs(free) - reach > 0.01  # premise: no admissible torque keeps the first predicted sample inside
+    sol = ctrl.solve(x, [0.0, 0.0])
+    assert not sol.ok
+    assert sol.status.startswith("QP failed") and sol.status.endswith("fallback: soft output limits")
+    assert np.all(np.isfinite(sol.u)) and np.max(np.abs(sol.u)) <= LIMIT
+    assert sol.slack > 1.0  # the plan violates the (now soft) limit, and says by how much
+
+
+def test_shifted_fallback_uses_the_previous_plan(model):
+    ctrl = linear_mpc(model, dt=DT, horizon=N, Q=Q_OUT, R=R, torque_limit=LIMIT, torque_rate_limit=1e3,
+                      fallback="shifted")
+    x = np.r_[-0.2, 0.1, np.zeros(10)]
+    good = ctrl.solve(x, [0.0, 0.0], u_prev=np.zeros(2))
+    st = MPCState(x_hat=x, u_prev=good.u, plan=good.plan, plan_age=0)
+    # previous torque far outside the box and a tiny rate: infeasible; falls back to plan[1]
+    tight = linear_mpc(model, dt=DT, horizon=N, Q=Q_OUT, R=R, torque_limit=LIMIT, torque_rate_limit=1e-3,
+                       fallback="shifted")
+    bad = tight.solve(x, [0.0, 0.0], u_prev=np.array([10.0, 0.0]), warm_start=st)
+    assert "infeasible" in bad.status and bad.status.endswith("previous plan shifted")
+    assert np.max(np.abs(bad.u)) <= LIMIT
+
+
+def test_soft_deflection_limit_reduces_the_peak(model, mpc_limited):
+    lim = 0.006
+    soft = linear_mpc(model, dt=DT, horizon=N, Q=Q_OUT, R=R, torque_limit=LIMIT,
+                      soft_limits={"joint_deflection1": lim})
+    free = simulate(mpc_limited, model, t_final=1.5, reference=MOVE, torque_limit=LIMIT)
+    held = simulate(soft, model, t_final=1.5, reference=MOVE, torque_limit=LIMIT)
+    p_free = np.max(np.abs(free.output("joint_deflection1")))
+    p_soft = np.max(np.abs(held.output("joint_deflection1")))
+    assert p_free > 1.5 * lim
+    assert p_soft < 0.7 * p_free and p_soft <= 1.05 * lim
+    assert metrics(held, goal=MOVE.goal, t_move=MOVE.duration).failed_steps == 0
+
+
+@pytest.mark.parametrize("slack", ["horizon", "stage"])
+def test_soft_penalty_is_exact_when_the_hard_problem_is_feasible(model, slack):
+    kw = dict(dt=DT, horizon=N, Q=Q_OUT, R=R, torque_limit=LIMIT)
+    soft = linear_mpc(model, soft_limits={"joint_deflection1": 0.006}, slack=slack, **kw)
+    hard = linear_mpc(model, hard_limits={"joint_deflection1": 0.006}, **kw)
+    x = np.r_[-0.3, 0.2, np.zeros(10)]
+    a, b = soft.solve(x, [0.0, 0.0]), hard.solve(x, [0.0, 0.0])
+    assert a.ok and b.ok
+    assert a.slack < 1e-6  # the L1 term drives the slack to zero, not just small
+    np.testing.assert_allclose(a.plan, b.plan, atol=1e-6)
+
+
+def test_end_effector_tracking(arm, model):
+    with pytest.raises(ParameterError, match="stretched"):  # (0, 0) is a kinematic singularity
+        linear_mpc(model, dt=DT, horizon=N, Q=Q_OUT, R=R, tracking="end_effector")
+    model = coupled_model(arm, (0.3, 0.9), n_modes=2)
+    ctrl = linear_mpc(model, dt=DT, horizon=N, Q=Q_OUT, R=R, torque_limit=LIMIT, tracking="end_effector")
+    assert ctrl.tracking == ("ee_x", "ee_y")
+    ee0 = np.array([model.y0[list(model.ss.output_labels).index(k)] for k in ("ee_x", "ee_y")])
+    target = ee0 + np.array([-0.02, 0.15])  # [m]
+    ref = Maneuver(start=tuple(ee0), goal=tuple(target), duration=0.3)
+    x0 = np.zeros(model.ss.nstates)
+    res = simulate(ctrl, model, t_final=2.0, reference=ref, x0=x0, torque_limit=LIMIT)
+    np.testing.assert_allclose([res.output("ee_x")[-1], res.output("ee_y")[-1]], target, atol=2e-3)
+    assert all(s == "ok" for s in res.status)
+
+
+def test_state_is_explicit_and_runs_are_reproducible(model, mpc_limited):
+    y0 = np.zeros(len(mpc_limited.sensors))
+    s0 = mpc_limited.start(y0, [0.0, 0.0])
+    y = y0 + 1e-3
+    a = mpc_limited.step(s0, y, [0.4, -0.2])
+    b = mpc_limited.step(s0, y, [0.4, -0.2])  # same state in, same answer out
+    np.testing.assert_array_equal(a.u, b.u)
+    assert a.state is not s0 and isinstance(a.state, MPCState)
+    np.testing.assert_array_equal(s0.x_hat, mpc_limited.start(y0, [0.0, 0.0]).x_hat)
+    with pytest.raises(Exception):
+        s0.x_hat = None  # frozen
+
+
+def test_linear_mpc_settles_the_nonlinear_three_mode_arm(model, truth, mpc_limited):
+    res = simulate(mpc_limited, truth, t_final=2.0, reference=MOVE, torque_limit=LIMIT)
+    m = metrics(res, goal=MOVE.goal, t_move=MOVE.duration)
+    assert m.torque_violations == 0 and m.failed_steps == 0
+    assert all(np.isfinite(m.settling_time)) and max(m.settling_time) < 1.6
+    assert m.residual_vibration < 0.02
+
+
+# --------------------------------------------------------------------------------------------
+# Nonlinear MPC
+# --------------------------------------------------------------------------------------------
+
+
+def test_rk4_sensitivities_match_finite_differences(nmpc, design_dynamics):
+    from flexctrl.controllers.nmpc import _sx_rk4
+
+    F = _sx_rk4(design_dynamics, DT, nmpc.substeps)
+    rng = np.random.default_rng(3)
+    x = np.r_[0.3, -0.4, rng.normal(size=4) * 1e-3, rng.normal(size=2), rng.normal(size=4) * 1e-2]
+    u = np.array([0.7, -0.3])
+    xf, Phi, Gam = nmpc._rk4_1(x[None, :], u[None, :])
+    np.testing.assert_allclose(xf[0], np.asarray(F(x, u)).ravel(), rtol=1e-12, atol=1e-13)
+    xs, us = ca.SX.sym("x", x.size), ca.SX.sym("u", 2)
+    J = ca.Function("J", [xs, us], [ca.jacobian(F(xs, us), xs), ca.jacobian(F(xs, us), us)])
+    Jx, Ju = (np.asarray(v) for v in J(x, u))
+    np.testing.assert_allclose(Phi[0], Jx, rtol=1e-9, atol=1e-9 * np.abs(Jx).max())
+    np.testing.assert_allclose(Gam[0], Ju, rtol=1e-9, atol=1e-9 * np.abs(Ju).max())
+    h = 1e-6  # and AD itself against a central difference in one direction
+    d = rng.normal(size=x.size)
+    fd = (np.asarray(F(x + h * d, u)) - np.asarray(F(x - h * d, u))).ravel() / (2 * h)
+    np.testing.assert_allclose(Phi[0] @ d, fd, rtol=1e-5, atol=1e-6 * np.abs(fd).max())
+
+
+def test_rti_iterated_reaches_the_ipopt_optimum(design_dynamics):
+    kw = dict(dt=DT, horizon=10, Q=Q_OUT, R=R, torque_limit=LIMIT, full_state=True)
+    rti = nonlinear_mpc(design_dynamics, **kw)
+    ipopt = nonlinear_mpc(design_dynamics, real_time_iteration=False, **kw)
+    x = np.zeros(design_dynamics.n_x)
+    r = np.array([0.3, -0.2])
+    u_a, s_a, st_a = rti.solve(x, r, sqp_iterations=25)
+    u_b, s_b, st_b = ipopt.solve(x, r)
+    assert st_a == "ok" and st_b == "ok"
+    assert np.max(np.abs(s_b.U)) == pytest.approx(LIMIT)  # the torque limit is active in the optimum
+    np.testing.assert_allclose(s_a.U, s_b.U, atol=1e-5)
+    np.testing.assert_allclose(s_a.X, s_b.X, atol=1e-6)
+
+
+def test_nmpc_settles_the_three_mode_arm_within_the_torque_limit(nmpc, truth):
+    res = simulate(nmpc, truth, t_final=2.0, reference=MOVE, torque_limit=LIMIT)
+    m = metrics(res, goal=MOVE.goal, t_move=MOVE.duration)
+    assert np.max(np.abs(res.u_command)) <= LIMIT
+    assert m.torque_violations == 0 and m.failed_steps == 0
+    assert all(np.isfinite(m.settling_time)) and max(m.settling_time) < 1.6
+    assert m.residual_vibration < 0.02
+    assert nmpc.sensors == ("theta1", "theta2", "joint_deflection1", "joint_deflection2")
+
+
+def test_nmpc_rate_limit_and_infeasible_start(design_dynamics):
+    ctrl = nonlinear_mpc(design_dynamics, dt=DT, horizon=20, Q=Q_OUT, R=R, torque_limit=LIMIT,
+                         torque_rate_limit=20.0, full_state=True)
+    x = np.zeros(design_dynamics.n_x)
+    u, st, status = ctrl.solve(x, [0.4, -0.2], u_prev=np.zeros(2))
+    assert status == "ok" and np.max(np.abs(u)) == pytest.approx(0.2)
+    u, st2, status = ctrl.solve(x, [0.4, -0.2], u_prev=np.array([4.0, 0.0]))
+    assert "infeasible" in status and "fallback" in status and np.max(np.abs(u)) <= LIMIT
+    assert isinstance(st2, NMPCState)
+
+
+def test_ekf_tracks_the_design_model(design_dynamics):
+    ekf = extended_kalman_filter(design_dynamics, dt=DT)
+    from flexctrl.controllers.nmpc import _RK4, _stage_function
+
+    rk4 = _RK4(_stage_function(design_dynamics.n_modes, False), design_dynamics.parameters, 1,
+               design_dynamics.n_x, 2, DT, 2)
+    rows = [list(design_dynamics.output_names).index(s) for s in ekf.sensors]
+    x = np.zeros(design_dynamics.n_x)
+    st = ekf.start(None, np.zeros(design_dynamics.n_x) + 0.0)
+    err = []
+    for k in range(100):
+        y = np.asarray(design_dynamics.outputs(x)).ravel()[rows]
+        xh, st = ekf.correct(st, y)
+        err.append(np.max(np.abs(xh - x)))
+        u = np.array([0.5 * np.sin(10 * k * DT), 0.2])
+        st = ekf.predict(st, u)
+        x = rk4(x[None, :], u[None, :])[0][0]
+    assert abs(x[1]) > 1.0  # the arm did move (large angles: the nonlinear model matters)
+    assert max(err) < 1e-8  # same model, exact start, no noise: the filter must not drift
+    # a wrong start (bent links, hub off by 0.05 rad) is forgotten
+    ekf = extended_kalman_filter(design_dynamics, dt=DT, initial_covariance=1e-3)
+    x = np.zeros(design_dynamics.n_x)
+    guess = x.copy()
+    guess[0], guess[2:6] = 0.05, 1e-3
+    st = ekf.start(None, guess)
+    err = []
+    for k in range(100):
+        y = np.asarray(design_dynamics.outputs(x)).ravel()[rows]
+        xh, st = ekf.correct(st, y)
+        err.append(np.max(np.abs(xh[:6] - x[:6])))
+        u = np.array([0.3 * np.sin(15 * k * DT), -0.1])
+        st = ekf.predict(st, u)
+        x = rk4(x[None, :], u[None, :])[0][0]
+    assert err[-1] < 1e-2 * err[0]
+
+
+# --------------------------------------------------------------------------------------------
+# Argument checking
+# --------------------------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("kwargs, word", [
+    (dict(dt=0.0), "dt"),
+    (dict(horizon=0), "horizon"),
+    (dict(torque_limit=-1.0), "torque_limit"),
+    (dict(torque_rate_limit=[1.0, 2.0, 3.0]), "torque_rate_limit"),
+    (dict(soft_limits={"joint_deflection1": -0.1}), "soft_limits"),
+    (dict(soft_limits={"nope": 0.1}), "nope"),
+    (dict(sensors=("theta1", "bogus")), "bogus"),
+    (dict(solver="gurobi_please"), "solver"),
+    (dict(fallback="pray"), "fallback"),
+    (dict(slack="sometimes"), "slack"),
+    (dict(soft_limits={"joint_deflection1": 0.1}, soft_penalty=(1.0, 0.0)), "soft_penalty"),
+    (dict(tracking=("theta1",)), "tracking"),
+    (dict(R=[1.0, -1.0]), "R"),
+])
+def test_linear_mpc_rejects_bad_arguments(model, kwargs, word):
+    base = dict(dt=DT, horizon=5, Q=Q_OUT, R=R)
+    base.update(kwargs)
+    with pytest.raises(ParameterError, match=word):
+        linear_mpc(model, **base)
+
+
+def test_bad_model_and_measurement(model, mpc_limited, design_dynamics):
+    with pytest.raises(ParameterError, match="CoupledModel"):
+        linear_mpc(design_dynamics, dt=DT, horizon=5, Q=1.0, R=1.0)
+    with pytest.raises(ParameterError, match="ArmDynamics"):
+        nonlinear_mpc(model, dt=DT, horizon=5, Q=1.0, R=1.0, torque_limit=None)
+    with pytest.raises(ParameterError, match="measurement"):
+        mpc_limited.step(mpc_limited.start(np.zeros(4), [0, 0]), np.zeros(3), [0, 0])
+    with pytest.raises(ParameterError, match="reference"):
+        mpc_limited.solve(np.zeros(12), [0, 0, 0])
+    assert isinstance(mpc_limited, LinearMPC) and "daqp" in QP_SOLVERS
