@@ -56,7 +56,7 @@ def _jsonable(v):
     return v
 
 
-def build_controller(spec: ControllerSpec, design_model, n_joints: int):
+def build_controller(spec: ControllerSpec, design_model, n_joints: int, torque_limit=None):
     """The flexctrl controller a ``[[controllers]]`` entry describes, designed on ``design_model``."""
     o = spec.options
     if spec.type == "pd":
@@ -66,12 +66,19 @@ def build_controller(spec: ControllerSpec, design_model, n_joints: int):
         d = lqr_design(design_model, o["Q"], o["R"], dt=spec.dt, integral=spec.type == "lqi",
                        integral_weight=o.get("integral_weight", 1.0))
         return lqg(d, sensors=o["sensors"], process_noise=o["process_noise"], measurement_noise=o["measurement_noise"])
-    if spec.type in ("mpc", "nmpc"):
-        try:
-            from .controllers import mpc as _mpc, nmpc as _nmpc  # noqa: F401
-        except ImportError as exc:  # pragma: no cover - both modules ship with flexctrl
-            raise ParameterError(f"controller type {spec.type!r} is not available: {exc}") from None
-        raise ParameterError(f"controller type {spec.type!r} is not wired into design files yet")
+    if spec.type == "mpc":
+        from .controllers.mpc import linear_mpc
+
+        return linear_mpc(design_model, dt=spec.dt, horizon=o["horizon"], Q=o["Q"], R=o["R"],
+                          torque_limit=list(torque_limit), sensors=o.get("sensors"))
+    if spec.type == "nmpc":
+        from .controllers.nmpc import nonlinear_mpc
+
+        dyn = arm_dynamics(design_model.dynamics.arm, n_modes=design_model.dynamics.n_modes,
+                           lumping=design_model.dynamics.lumping)
+        return nonlinear_mpc(dyn, dt=spec.dt, horizon=o["horizon"], Q=o["Q"], R=o["R"],
+                             torque_limit=list(torque_limit), configuration=design_model.configuration,
+                             sensors=o.get("sensors"))
     raise ParameterError(f"unknown controller type {spec.type!r}")
 
 
@@ -262,9 +269,14 @@ def run_design(design: Design, out: Path, *, quiet: bool = True, log=print) -> d
             controllers = {}
             for spec in design.controllers:
                 say(f"controller {spec.name} ...")
-                ctl = build_controller(spec, design_model, n)
-                controllers[spec.name] = ctl
+                ctl = build_controller(spec, design_model, n, design.torque_limit)
+                if spec.type in ("pd", "lqg", "lqi"):
+                    controllers[spec.name] = ctl  # the linear loops the robustness study analyses
                 shaper = None
+                linear = spec.type in ("pd", "lqg", "lqi")
+                if spec.options.get("shaper", "none") != "none" and not linear:
+                    raise ParameterError(f"controllers: {spec.name}: shapers are designed from a linear "
+                                         "controller's closed-loop modes; remove 'shaper' from this MPC entry")
                 if spec.options.get("shaper", "none") != "none":
                     wn, zeta = closed_loop_modes(ctl, design_model)
                     sel = zeta < spec.options["shaper_max_damping"]

@@ -252,8 +252,10 @@ def _build(data: dict, source: str, problems: list[Problem]) -> Design | None:
         for s in c.get("sensors", []):
             if s not in outputs:
                 problems.append(Problem(f"{p}.sensors", f"{s!r} is not an output of the arm; outputs are {outputs}"))
-        if t in ("lqg", "lqi", "mpc") and "sensors" not in c:
+        if t in ("lqg", "lqi") and "sensors" not in c:
             c["sensors"] = [f"theta{j + 1}" for j in range(n)]
+        if t in ("mpc", "nmpc") and c.get("shaper", "none") != "none":
+            problems.append(Problem(f"{p}.shaper", "shapers apply to linear controllers (pd, lqg, lqi) only"))
         if t in ("mpc", "nmpc") and limit is None:
             problems.append(Problem("maneuver.torque_limit", f"required by {p} (type {t!r}): MPC needs torque limits"))
         if len({cc["name"] for cc in data["controllers"]}) != len(data["controllers"]) and i == 0:
