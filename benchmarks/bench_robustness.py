@@ -29,7 +29,6 @@ import time
 
 import control
 import numpy as np
-import scipy.linalg
 
 import flexctrl
 from flexctrl.controllers.lqr import lqg, lqr_design
@@ -103,7 +102,6 @@ def main() -> None:
         Ad, Bd, _ = plants.discrete(st, DT)
         Adz, Bdz, Cz = plants.discrete_similar(st, DT)
         Acl = closed_loop_matrix(ctrl, Ad, Bd, C[rows])
-        p_nom = plants._sym.layout.pack(plants._values, global_parameters(arm))
         stages = {
             # the path evaluate_sample(margins=False) takes
             "modes: certified roots + modal integrals": cpu_us(
@@ -116,7 +114,8 @@ def main() -> None:
         t_raw = cpu_us(lambda k: plants._raw({0: sig[k % 997]}))
         t_disc = cpu_us(lambda k: plants.discrete_similar({0: sig[k % 997]}, DT))
         t_eval = cpu_us(lambda k: evaluate_sample(ctrl, plants, {0: sig[k % 997]}, margins=False))
-        stages["parameter vector + CasADi M, K, C (buffers)"] = t_raw - stages["modes: certified roots + modal integrals"]
+        t_modes = stages["modes: certified roots + modal integrals"]
+        stages["parameter vector + CasADi M, K, C (buffers)"] = t_raw - t_modes
         stages["ZOH: mass-normalised scaled expm"] = t_disc - t_raw
         stages["row (log z, damping, abscissa, dict)"] = t_eval - t_disc - stages["closed-loop matrix + LAPACK dgeev"]
         stages["evaluate_sample (total)"] = t_eval

@@ -3,8 +3,8 @@
 Per sample: stability (spectral radius of the sampled loop), the spectral abscissa and the least
 damping ratio of its poles mapped to the s-plane (s = ln z / dt), stability-gated loop margins
 (each actuator loop broken in turn with the others closed: gain and phase margins, and the disk
-margin, from the loop's exact frequency response, :func:`loop_margins`), and optionally, from a simulation of the design's manoeuvre on the
-linear truth plant, settling time, residual vibration, peak torque and tracking error.
+margin, from the loop's exact frequency response, :func:`loop_margins`), and optionally, from a
+simulation of the design's manoeuvre on the linear truth plant, settling time, residual vibration, peak torque and tracking error.
 """
 
 from __future__ import annotations
@@ -20,7 +20,6 @@ from scipy.linalg.lapack import dgeev as _dgeev
 from ..controllers.base import LinearController
 from ..simulate import metrics as run_metrics
 from ..simulate import simulate
-from .closed_loop import closed_loop_matrix
 from .truth import TruthPlants
 
 __all__ = ["evaluate_sample", "loop_at_input", "loop_margins"]
@@ -46,17 +45,36 @@ def loop_at_input(controller: LinearController, Ad, Bd, Cs, i: int) -> control.S
     return control.ss(A, B, C, np.zeros((1, 1)), controller.dt)
 
 
+class _Response:
+    """L(z) = C (z I - A)^-1 B of a SISO loop at points z: batched LU solves on A itself.
+
+    Deliberately no transfer function (its coefficients lose every digit at 40 states) and no
+    Hessenberg or eigen-decomposition shortcut: a loop broken at one actuator keeps that joint's
+    rigid-body mode, a Jordan block at z = 1, and any similarity computed in floating point
+    perturbs it by ~sqrt(eps) near z = 1 (seen: 4e-4 relative error at 0.01 rad/s, against
+    1e-13 for the direct solve, checked in extended precision).
+    """
+
+    def __init__(self, A, B, C):
+        self.A = np.asarray(A, float)
+        self.B = np.asarray(B, float).astype(complex)
+        self.C = np.asarray(C, float)
+
+    def __call__(self, z):
+        z = np.atleast_1d(np.asarray(z, complex))
+        n = self.A.shape[0]
+        out = np.empty(z.size, complex)
+        ident = np.eye(n)
+        for k in range(0, z.size, 128):
+            zz = z[k:k + 128]
+            x = np.linalg.solve(zz[:, None, None] * ident - self.A, np.broadcast_to(self.B, (zz.size, n, 1)))
+            out[k:k + 128] = (self.C @ x)[:, 0, 0]
+        return out
+
+
 def _response(A, B, C, z):
-    """L(z) = C (z I - A)^-1 B at the points z (batched complex solves; no transfer-function detour)."""
-    n = A.shape[0]
-    z = np.atleast_1d(z)
-    out = np.empty(z.size, complex)
-    ident = np.eye(n)
-    for k in range(0, z.size, 128):
-        zz = z[k:k + 128]
-        x = np.linalg.solve(zz[:, None, None] * ident - A, np.broadcast_to(B.astype(complex), (zz.size, n, 1)))
-        out[k:k + 128] = (C @ x)[:, 0, 0]
-    return out
+    """L(z) at the points z (see :class:`_Response`)."""
+    return _Response(A, B, C)(z)
 
 
 def _frequency_grid(A, dt, n_log: int = 600, w_min: float = 1e-2):
@@ -97,10 +115,11 @@ def loop_margins(L: control.StateSpace) -> dict:
     A, B, C, dt = np.asarray(L.A), np.asarray(L.B), np.asarray(L.C), float(L.dt)
     nyq = math.pi / dt
     w = _frequency_grid(A, dt)
-    H = _response(A, B, C, np.exp(1j * w * dt))
+    resp = _Response(A, B, C)
+    H = resp(np.exp(1j * w * dt))
 
     def f(om):
-        return _response(A, B, C, np.exp(1j * om * dt))[0]
+        return resp(np.exp(1j * om * dt))[0]
 
     crit = []
     im = H.imag

@@ -47,7 +47,8 @@ def _check(result, kinds, fn):
     if not isinstance(result, SweepResult):
         raise ParameterError(f"{fn} takes a SweepResult, got {type(result).__name__}")
     if result.kind not in kinds:
-        raise ParameterError(f"{fn} needs a {' or '.join(_KIND_NAMES[k] for k in kinds)} sweep, got a {result.kind!r} sweep")
+        wanted = " or ".join(_KIND_NAMES[k] for k in kinds)
+        raise ParameterError(f"{fn} needs a {wanted} sweep, got a {result.kind!r} sweep")
 
 
 def _unstable_spans(x, stable):

@@ -268,7 +268,8 @@ def _picklable_controller(controller: LinearController) -> LinearController:
             a, b = rng.standard_normal(ny), rng.standard_normal(n)
             lin = _LinearInit(Py, Pr)
             ref = np.asarray(f(a, b), float)
-            if np.max(np.abs(f0)) > 0 or not np.allclose(lin(a, b), ref, rtol=1e-12, atol=1e-12 * (1 + np.max(np.abs(ref)))):
+            tol = 1e-12 * (1 + np.max(np.abs(ref)))
+            if np.max(np.abs(f0)) > 0 or not np.allclose(lin(a, b), ref, rtol=1e-12, atol=tol):
                 raise ParameterError(
                     f"the controller's xc0 (initial-state map) cannot be pickled and is not linear; sweeps ship "
                     f"controllers to worker processes: pass a picklable (module-level) xc0 for {c.name!r}"
@@ -664,10 +665,11 @@ def _run(*, kind, label, controller, arm, joints, stiffness, n_modes_truth, conf
         interval = None
         if interval_range is not None and controller is not None:
             lo_f, hi_f = interval_range
+            search = (min(lo_f, 1 - 1e-9), max(hi_f, 1 + 1e-9))  # it needs lo < 1 < hi strictly
             try:
                 interval = stability_interval(controller, arm, joint=joints[0], n_modes_truth=n_modes_truth,
-                                              configuration=cfg, search_range=(min(lo_f, 1 - 1e-9), max(hi_f, 1 + 1e-9)),
-                                              rtol=interval_rtol, lumping=lumping, plants=plants)
+                                              configuration=cfg, search_range=search, rtol=interval_rtol,
+                                              lumping=lumping, plants=plants)
             except ParameterError as exc:
                 warnings.warn(f"no stability interval: {exc}", UserWarning, stacklevel=3)
 
