@@ -53,7 +53,11 @@ def main() -> None:
     t_naive = time.perf_counter() - t0
     rate_naive = subset.size * N_MODES / t_naive
     ref = alpha[:: N_K // 200]
-    max_rel = float(np.max(np.abs(base - ref) / ref))
+    rel = np.abs(base - ref) / ref
+    max_rel = float(np.max(rel))
+    # The baseline's det F cancels like cosh(alpha)^2: it agrees to ~1e-15 on the low modes and
+    # drifts on the high ones (flexctrl matches a 40-digit mpmath reference there, tests/test_modal.py).
+    max_rel_low = float(np.max(rel[:, :5]))
     certified = flexctrl.count_wave_numbers_below(alpha * (1 + 1e-9), K[:, None], L, G, MU)
     complete = bool(np.all(certified == np.arange(1, N_MODES + 1)))
 
@@ -61,13 +65,15 @@ def main() -> None:
     print(f"{'method':<34}{'roots':>10}{'time [s]':>12}{'roots/s':>14}")
     print(f"{'flexctrl.wave_numbers (median of 7)':<34}{N_K * N_MODES:>10}{t_fast:>12.4f}{rate_fast:>14.0f}")
     print(f"{'naive scan + brentq (subset)':<34}{subset.size * N_MODES:>10}{t_naive:>12.4f}{rate_naive:>14.0f}")
-    print(f"speed-up {ratio:.0f}x; max relative difference {max_rel:.2e}; count check passed: {complete}")
+    print(f"speed-up {ratio:.0f}x; results equal to {max_rel_low:.1e} relative on modes 1-5 (up to {max_rel:.1e} "
+          f"on modes 6-10, the baseline's cancellation error); count check passed: {complete}")
     print(f"targets: >= 1e6 roots/s ({'met' if rate_fast >= 1e6 else 'NOT met'}), "
           f">= 300x ({'met' if ratio >= 300 else 'NOT met'}); cores: {os.cpu_count()}")
     print(json.dumps({
         "benchmark": "wave_numbers_sweep", "n_K": N_K, "n_modes": N_MODES,
         "roots_per_s": round(rate_fast), "baseline_roots_per_s": round(rate_naive),
-        "speedup": round(ratio, 1), "median_s": t_fast, "max_rel_diff_vs_baseline": max_rel,
+        "speedup": round(ratio, 1), "median_s": t_fast, "max_rel_diff_vs_baseline_modes_1_5": max_rel_low,
+        "max_rel_diff_vs_baseline_all_modes": max_rel,
         "count_certified": complete,
     }))
 
