@@ -71,6 +71,8 @@ class TipBody:
     first_moment : float
         MD [kg m], mass times the offset of the centre of mass along the tip tangent, >= 0.
 
+    Notes
+    -----
     The body is physically admissible when its mass matrix ``[[M_L, MD], [MD, J_L]]`` is positive
     semidefinite, i.e. ``M_L * J_L >= MD**2``; that is checked here.
     """

@@ -208,7 +208,7 @@ class LogNormal:
 
 @dataclass(frozen=True, kw_only=True)
 class Uniform:
-    """Uniform joint stiffness on [low, high] [N m/rad]; the range must contain the nominal."""
+    """Uniform joint stiffness on ``[low, high]`` (``N m/rad``); the range must contain the nominal."""
 
     low: float
     high: float
@@ -943,7 +943,8 @@ def shaper_sweep(shapers: dict, arm: Arm, *, joint: int, stiffness_range, n_poin
     A shaper's insensitivity is a band of frequency; what a robustness study needs is that band
     seen through the frequency equation: V(K) = ``shaper.residual_vibration(omega_true(K), zeta)``
     with the true modal frequencies at each stiffness. With a controller, the eigen-analysis
-    columns come too (stable, spectral radius, least damping; margins off).
+    columns come too (stable, spectral radius, least damping; margins off). Parameters not listed
+    here are those of :func:`sweep_1d`.
 
     Parameters
     ----------
@@ -951,7 +952,6 @@ def shaper_sweep(shapers: dict, arm: Arm, *, joint: int, stiffness_range, n_poin
         Designed at the nominal modes (``design['omega']``, ``design['zeta']``).
     shaper_modes : {"closed_loop", "plant", "link"}, optional
         Default "closed_loop" with a controller, else "plant" (see :func:`sweep_1d`).
-    Other parameters as :func:`sweep_1d`.
 
     Returns
     -------

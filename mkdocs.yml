@@ -1,0 +1,128 @@
+# Documentation site of flexctrl. Build: python -m mkdocs build --strict (tests/test_docs.py does,
+# after docs/gen_reference.py has regenerated docs/design-files.md from the design-file schema).
+site_name: flexctrl
+site_description: Control design for planar robot arms with flexible links and elastic joints
+docs_dir: docs
+site_dir: site
+strict: true
+use_directory_urls: false
+
+theme:
+  name: readthedocs
+  navigation_depth: 3
+  collapse_navigation: false
+  highlightjs: false   # code is highlighted at build time by Pygments (css/pygments.css)
+
+extra_css:
+  - css/pygments.css
+  - css/extra.css
+
+# The build must not depend on the network; MathJax is only fetched by the reader's browser.
+extra_javascript:
+  - javascripts/mathjax-config.js
+  - https://cdn.jsdelivr.net/npm/mathjax@3/es5/tex-mml-chtml.js
+
+markdown_extensions:
+  - toc:
+      permalink: true
+  - tables
+  - admonition
+  - attr_list
+  - pymdownx.arithmatex:
+      generic: true
+  - pymdownx.highlight:
+      use_pygments: true
+  - pymdownx.superfences
+
+exclude_docs: |
+  gen_reference.py
+  hooks/
+
+# Presentation only: Sphinx roles and math of the docstrings -> code and MathJax (see the file).
+hooks:
+  - docs/hooks/sphinx_markup.py
+
+validation:
+  links:
+    absolute_links: warn
+    unrecognized_links: warn
+    anchors: warn
+
+plugins:
+  - search
+  - autorefs
+  - mkdocstrings:
+      default_handler: python
+      handlers:
+        python:
+          paths: [src]
+          options:
+            docstring_style: numpy
+            docstring_section_style: table
+            show_root_heading: true
+            show_root_full_path: true
+            heading_level: 1
+            members_order: source
+            show_source: false
+            show_signature_annotations: true
+            separate_signature: true
+            merge_init_into_class: true
+            show_if_no_docstring: false
+            show_submodules: false
+
+nav:
+  - Home: index.md
+  - Getting started: getting-started.md
+  - Theory: theory.md
+  - Numerics: numerics.md
+  - Design-file reference: design-files.md
+  - How-to guides:
+      - Build a model: howto/models.md
+      - Design controllers: howto/controllers.md
+      - Simulate on a truth plant: howto/simulate.md
+      - Run a robustness study: howto/robustness.md
+      - Run a study on Dask: howto/dask.md
+      - Use the command line: howto/cli.md
+  - API reference:
+      - Overview: api/index.md
+      - flexctrl.params: api/flexctrl.params.md
+      - flexctrl.errors: api/flexctrl.errors.md
+      - Modal core:
+          - flexctrl.modal: api/flexctrl.modal.md
+          - flexctrl.modal.frequency_equation: api/flexctrl.modal.frequency_equation.md
+          - flexctrl.modal.roots: api/flexctrl.modal.roots.md
+          - flexctrl.modal.shapes: api/flexctrl.modal.shapes.md
+      - Models:
+          - flexctrl.models: api/flexctrl.models.md
+          - flexctrl.models.lumping: api/flexctrl.models.lumping.md
+          - flexctrl.models.link: api/flexctrl.models.link.md
+          - flexctrl.models.arm: api/flexctrl.models.arm.md
+          - flexctrl.models.linearize: api/flexctrl.models.linearize.md
+      - Controllers:
+          - flexctrl.controllers: api/flexctrl.controllers.md
+          - flexctrl.controllers.base: api/flexctrl.controllers.base.md
+          - flexctrl.controllers.pd: api/flexctrl.controllers.pd.md
+          - flexctrl.controllers.lqr: api/flexctrl.controllers.lqr.md
+          - flexctrl.controllers.shaping: api/flexctrl.controllers.shaping.md
+          - flexctrl.controllers.shaping_plots: api/flexctrl.controllers.shaping_plots.md
+          - flexctrl.controllers.mpc: api/flexctrl.controllers.mpc.md
+          - flexctrl.controllers.nmpc: api/flexctrl.controllers.nmpc.md
+      - flexctrl.simulate: api/flexctrl.simulate.md
+      - Robustness:
+          - flexctrl.robustness: api/flexctrl.robustness.md
+          - flexctrl.robustness.truth: api/flexctrl.robustness.truth.md
+          - flexctrl.robustness.closed_loop: api/flexctrl.robustness.closed_loop.md
+          - flexctrl.robustness.interval: api/flexctrl.robustness.interval.md
+          - flexctrl.robustness.evaluate: api/flexctrl.robustness.evaluate.md
+          - flexctrl.robustness.sweeps: api/flexctrl.robustness.sweeps.md
+          - flexctrl.robustness.results: api/flexctrl.robustness.results.md
+          - flexctrl.robustness.plots: api/flexctrl.robustness.plots.md
+      - Design files:
+          - flexctrl.design: api/flexctrl.design.md
+          - flexctrl.design.schema: api/flexctrl.design.schema.md
+          - flexctrl.design.loader: api/flexctrl.design.loader.md
+      - flexctrl.report: api/flexctrl.report.md
+      - flexctrl.io: api/flexctrl.io.md
+      - flexctrl.plotting: api/flexctrl.plotting.md
+      - flexctrl.seed: api/flexctrl.seed.md
+      - flexctrl.cli: api/flexctrl.cli.md
