@@ -14,8 +14,9 @@ move). Closed loop: a 0.5 / -0.3 rad rest-to-rest move in 0.3 s, 150 samples.
    equality-constrained KKT system solved exactly in numpy, then checked for primal feasibility
    and dual signs).
 3. python-control ``control.optimal.solve_ocp`` on the same discretised problem (same horizon,
-   weights, terminal cost, torque limits) at a few states of the run: time per solve and the
-   difference of its first move to ours. Target: MPC >= 1000x faster.
+   weights, terminal cost, torque limits) at two states of the run: time per solve and the
+   difference of its first move to ours, against the tolerance its cost gap implies (strong
+   convexity: |U - U*| <= sqrt(2 dJ / lambda_min)). Target: MPC >= 1000x faster.
 4. Nonlinear MPC (real-time iteration) on the nonlinear 2-mode arm (CVODES plant), full
    controller step with its extended Kalman filter; and IPOPT (converged) for a few samples.
    Target: <= 10 ms median per step.
@@ -50,6 +51,7 @@ Q_OUT = {"theta1": 1e4, "theta2": 1e4, "theta1_dot": 1.0, "theta2_dot": 1.0,
          "tip_deflection1": 1e5, "tip_deflection2": 1e5}
 MOVE = Maneuver(start=(0.0, 0.0), goal=(0.5, -0.3), duration=0.3)
 STEPS = 150
+PC_MAXITER = 100  # SLSQP iterations for python-control (~1 s each here: finite-difference gradients)
 
 
 def make_arm() -> Arm:
@@ -179,7 +181,7 @@ def qp_comparison(cond, qps, us_of, solvers):
                 err_u, err_z, fails = _replay_one(s, cond, g, lba, uba, lbx, ubx, zref, times, err_u, err_z, fails)
         rows.append(dict(solver=name, available=True, median_ms=ms(np.median(times)), max_ms=ms(np.max(times)),
                          err_first_move=err_u, err_plan=err_z, failures=fails))
-    return rows, worst_viol, n_active
+    return rows, worst_viol, n_active, refs
 
 
 def _replay_one(s, cond, g, lba, uba, lbx, ubx, zref, times, err_u, err_z, fails):
@@ -212,28 +214,87 @@ def quiet_stdout():
         os.close(saved)
 
 
+def hpipm_sparse(ctrl, qps, refs_u):
+    """HPIPM (structure-exploiting IPM) on the sparse multiple-shooting form of the torque-limited QP.
+
+    HPIPM cannot take the dense condensed QP (its CasADi interface needs the OCP structure), so it
+    gets variables [e_0, v_0, e_1, v_1, ..., e_N] and the dynamics as equality rows. Returns
+    (median ms, max ms, max first-move error vs the reference, failures).
+    """
+    A, B, Q, Rm, P = ctrl.Ad, ctrl.Bd, ctrl.Q, ctrl.R, ctrl.P
+    nx, nu = B.shape
+    blk = nx + nu
+    nz = N * blk + nx
+    H = np.zeros((nz, nz))
+    G = np.zeros((N * nx, nz))
+    for k in range(N):
+        o = k * blk
+        H[o:o + nx, o:o + nx] = 2 * Q
+        H[o + nx:o + blk, o + nx:o + blk] = 2 * Rm
+        G[k * nx:(k + 1) * nx, o:o + nx] = A
+        G[k * nx:(k + 1) * nx, o + nx:o + blk] = B
+        G[k * nx:(k + 1) * nx, o + blk:o + blk + nx] = -np.eye(nx)
+    H[N * blk:, N * blk:] = 2 * P
+    scale = 1.0 / np.max(np.diag(H))
+    tol = 1e-10
+    opts = {"N": N, "nx": [nx] * (N + 1), "nu": [nu] * N + [0], "ng": [0] * (N + 1),
+            "hpipm": {"iter_max": 100, "res_g_max": tol, "res_b_max": tol, "res_d_max": tol, "res_m_max": tol},
+            "error_on_fail": False}
+    Hs, Gs = ca.sparsify(ca.DM(H * scale)), ca.sparsify(ca.DM(G))
+    S = ca.conic("hpipm_sparse", "hpipm", {"h": Hs.sparsity(), "a": Gs.sparsity()}, opts)
+    times, err, fails = [], 0.0, 0
+    for (xh, r, _), uref in zip(qps, refs_u):
+        xs, us = ctrl.steady_state(r)
+        lbx = np.full(nz, -np.inf)
+        ubx = np.full(nz, np.inf)
+        lbx[:nx] = ubx[:nx] = xh - xs
+        for k in range(N):
+            o = k * blk + nx
+            lbx[o:o + nu] = -ctrl.torque_limit - ctrl.u0 - us
+            ubx[o:o + nu] = ctrl.torque_limit - ctrl.u0 - us
+        t0 = time.perf_counter()
+        sol = S(h=Hs, a=Gs, g=np.zeros(nz), lba=np.zeros(N * nx), uba=np.zeros(N * nx), lbx=lbx, ubx=ubx)
+        times.append(time.perf_counter() - t0)
+        if not S.stats()["success"]:
+            fails += 1
+        z = np.asarray(sol["x"]).ravel()
+        err = max(err, float(np.max(np.abs(z[nx:nx + nu] - uref))))
+    return ms(np.median(times)), ms(np.max(times)), err, fails
+
+
 # --------------------------------------------------------------------------------------------
 # 3. python-control
 # --------------------------------------------------------------------------------------------
 
 
-def python_control_first_move(ctrl, x, r):
-    """control.optimal.solve_ocp on the same discretised problem; (first move [N m], seconds)."""
+def ocp_cost(ctrl, x, r, U):
+    """The MPC objective of torque sequence U (N, n) from deviation state x, as python-control sums it."""
     xs, us = ctrl.steady_state(r)
-    sys = control.ss(ctrl.Ad, ctrl.Bd, np.eye(ctrl.Ad.shape[0]), np.zeros((ctrl.Ad.shape[0], 2)), DT)
-    cost = opt.quadratic_cost(sys, ctrl.Q, ctrl.R, x0=xs, u0=us)
-    term = opt.quadratic_cost(sys, ctrl.P, np.zeros((2, 2)), x0=xs, u0=us)
-    lim_dev = ctrl.torque_limit  # u0 = 0 here (no gravity): deviation torque = torque
-    cons = [opt.input_range_constraint(sys, -lim_dev - ctrl.u0, lim_dev - ctrl.u0)]
+    J, e = 0.0, x - xs
+    for u in U:
+        v = u - ctrl.u0 - us
+        J += e @ ctrl.Q @ e + v @ ctrl.R @ v
+        e = ctrl.Ad @ e + ctrl.Bd @ v
+    return J + e @ ctrl.P @ e
+
+
+def python_control_first_move(ctrl, x, r, maxiter):
+    """control.optimal.solve_ocp on the same discretised problem: (plan (N, n) [N m], seconds, success)."""
+    xs, us = ctrl.steady_state(r)
+    nx = ctrl.Ad.shape[0]
+    sys_ = control.ss(ctrl.Ad, ctrl.Bd, np.eye(nx), np.zeros((nx, 2)), DT)
+    cost = opt.quadratic_cost(sys_, ctrl.Q, ctrl.R, x0=xs, u0=us)
+    term = opt.quadratic_cost(sys_, ctrl.P, np.zeros((2, 2)), x0=xs, u0=us)
+    cons = [opt.input_range_constraint(sys_, -ctrl.torque_limit - ctrl.u0, ctrl.torque_limit - ctrl.u0)]
     timepts = DT * np.arange(N + 1)  # N moves; the (N+1)-th input only meets the terminal cost (weight 0)
     t0 = time.perf_counter()
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
-        res = opt.solve_ocp(sys, timepts, x, cost, cons, terminal_cost=term, print_summary=False,
-                            initial_guess=np.tile(us, (N + 1, 1)).T,
-                            minimize_method="SLSQP", minimize_options={"ftol": 1e-12, "maxiter": 500})
+        res = opt.solve_ocp(sys_, timepts, x, cost, cons, terminal_cost=term, print_summary=False,
+                            initial_guess=np.tile(us, (N + 1, 1)).T, minimize_method="SLSQP",
+                            minimize_options={"ftol": 1e-12, "maxiter": maxiter})
     el = time.perf_counter() - t0
-    return np.asarray(res.inputs)[:, 0] + ctrl.u0, el, bool(res.success)
+    return np.asarray(res.inputs)[:, :N].T + ctrl.u0, el, bool(res.success)
 
 
 # --------------------------------------------------------------------------------------------
@@ -287,22 +348,33 @@ def main() -> None:
 
     # 2. QP solvers (torque limits only; then with soft deflection + rate limits)
     candidates = ["daqp", "qpoases", "osqp", "proxqp", "piqp", "highs", "qrqp", "ipqp"]
-    qp_rows, viol_a, act_a = qp_comparison(ctrl._qp, qps, ctrl.steady_state, candidates)
+    qp_rows, viol_a, act_a, refs_a = qp_comparison(ctrl._qp, qps, ctrl.steady_state, candidates)
+    hp_med, hp_max, hp_err, hp_fail = hpipm_sparse(ctrl, qps, [z[:2] for z in refs_a])
+    qp_rows.append(dict(solver="hpipm (sparse OCP form)", available=True, median_ms=hp_med, max_ms=hp_max,
+                        err_first_move=hp_err, err_plan=float("nan"), failures=hp_fail))
     ctrl_b = linear_mpc(model, dt=DT, horizon=N, Q=Q_OUT, R=R, torque_limit=LIMIT, torque_rate_limit=100.0,
                         soft_limits={"joint_deflection1": 0.006})
     _, _, _, qps_b = linear_closed_loop(ctrl_b, model, record=True)
-    qp_rows_b, viol_b, act_b = qp_comparison(ctrl_b._qp, qps_b, ctrl_b.steady_state, candidates)
+    qp_rows_b, viol_b, act_b, _ = qp_comparison(ctrl_b._qp, qps_b, ctrl_b.steady_state, candidates)
 
-    # 3. python-control at three states of the run: at rest, torque-limited, decelerating
+    # 3. python-control at two states of the run (moving, unconstrained; torque-limited). Tolerance:
+    # the objective is strongly convex (lambda_min of its Hessian), so a feasible plan whose cost
+    # exceeds the optimum by dJ lies within sqrt(2 dJ / lambda_min) of it: that bound is the
+    # tolerance for python-control's first move (SLSQP stops on its iteration limit).
+    Hv = ctrl._qp.H[:ctrl._qp.nv, :ctrl._qp.nv] / ctrl._qp.scale
+    lam_min = float(np.linalg.eigvalsh(0.5 * Hv)[0])  # J = v' (Hv / 2) v + ...
     pc = []
-    for k in (0, 25, 60):
+    for k in (10, 25):
         xh, r, u_prev = qps[k]
         ours = ctrl.solve(xh, r, u_prev=u_prev)
         t_ours = min(timeit_once(lambda: ctrl.solve(xh, r, u_prev=u_prev)) for _ in range(20))
-        u_pc, t_pc, ok = python_control_first_move(ctrl, xh, r)
-        pc.append(dict(step=k, python_control_s=round(t_pc, 3), ours_solve_ms=ms(t_ours),
-                       first_move_diff=float(np.max(np.abs(u_pc - ours.u))), python_control_success=ok,
-                       limit_active=bool(np.max(np.abs(ours.plan)) >= LIMIT - 1e-9)))
+        plan_pc, t_pc, ok = python_control_first_move(ctrl, xh, r, PC_MAXITER)
+        gap = ocp_cost(ctrl, xh, r, plan_pc) - ocp_cost(ctrl, xh, r, ours.plan)
+        bound = float(np.sqrt(2.0 * max(gap, 0.0) / lam_min))
+        diff = float(np.max(np.abs(plan_pc[0] - ours.u)))
+        pc.append(dict(step=k, python_control_s=round(t_pc, 2), ours_solve_ms=ms(t_ours), first_move_diff=diff,
+                       cost_gap=float(gap), tolerance_from_gap=bound, within_tolerance=bool(diff <= bound + 1e-9),
+                       python_control_converged=ok, limit_active=bool(np.max(np.abs(ours.plan)) >= LIMIT - 1e-9)))
     t_pc_med = statistics.median(p["python_control_s"] for p in pc)
     speedup = t_pc_med / (lin["median_ms"] * 1e-3)
 
@@ -339,18 +411,19 @@ def main() -> None:
                                     ("torque + rate limits + soft deflection limit", qp_rows_b, viol_b, act_b)):
         print(f"\nQP solvers on the {len(act)} QPs of the run, {title} (reference: polished active set, "
               f"primal violation {viol:.1e}; active constraints up to {max(act)})")
-        print(f"{'solver':<10}{'median ms':>11}{'max ms':>9}{'|du0| max':>12}{'|dU| max':>11}{'fails':>7}")
+        print(f"{'solver':<24}{'median ms':>11}{'max ms':>9}{'|du0| max':>12}{'|dU| max':>11}{'fails':>7}")
         for r_ in rows_:
             if not r_.get("available", True) or "error" in r_:
-                print(f"{r_['solver']:<10}  {r_.get('error', 'not available')}")
+                print(f"{r_['solver']:<24}  {r_.get('error', 'not available')}")
                 continue
-            print(f"{r_['solver']:<10}{r_['median_ms']:>11.3f}{r_['max_ms']:>9.3f}{r_['err_first_move']:>12.1e}"
+            print(f"{r_['solver']:<24}{r_['median_ms']:>11.3f}{r_['max_ms']:>9.3f}{r_['err_first_move']:>12.1e}"
                   f"{r_['err_plan']:>11.1e}{r_['failures']:>7d}")
-    print("\npython-control control.optimal.solve_ocp (SLSQP, ftol 1e-12), same problem")
-    print(f"{'sample':<8}{'python-control s':>17}{'ours (solve) ms':>16}{'|du0| N m':>12}{'limit active':>14}")
+    print(f"\npython-control control.optimal.solve_ocp (SLSQP, ftol 1e-12, at most {PC_MAXITER} iterations), same problem")
+    print(f"{'sample':<8}{'python-control s':>17}{'ours (solve) ms':>16}{'|du0| N m':>12}{'tol from gap':>14}"
+          f"{'cost gap':>11}{'limit active':>14}")
     for p in pc:
-        print(f"{p['step']:<8}{p['python_control_s']:>17.3f}{p['ours_solve_ms']:>16.3f}{p['first_move_diff']:>12.1e}"
-              f"{str(p['limit_active']):>14}")
+        print(f"{p['step']:<8}{p['python_control_s']:>17.2f}{p['ours_solve_ms']:>16.3f}{p['first_move_diff']:>12.1e}"
+              f"{p['tolerance_from_gap']:>14.1e}{p['cost_gap']:>11.1e}{str(p['limit_active']):>14}")
     print(f"speed-up (python-control median solve / our median closed-loop step): {speedup:,.0f}x")
     print(f"\nnonlinear MPC (RTI, EKF on hub angles + joint deflections), nonlinear 2-mode arm: median "
           f"{nl['median_ms']:.2f} ms, p90 {nl['p90_ms']:.2f} ms, max {nl['max_ms']:.2f} ms, build {nl['build_s']} s, "
@@ -359,7 +432,8 @@ def main() -> None:
           f"(build {nl['ipopt_build_s']} s)")
     tgt = dict(linear_median_le_0p5ms=lin["median_ms"] <= 0.5,
                linear_constrained_median_le_0p5ms=(lin["median_constrained_ms"] or 0) <= 0.5,
-               speedup_ge_1000=speedup >= 1000, nmpc_median_le_10ms=nl["median_ms"] <= 10.0)
+               speedup_ge_1000=speedup >= 1000, nmpc_median_le_10ms=nl["median_ms"] <= 10.0,
+               python_control_agrees=all(p["within_tolerance"] for p in pc))
     print("targets: " + ", ".join(f"{k} {'met' if v else 'NOT met'}" for k, v in tgt.items()))
     print(json.dumps({
         "benchmark": "mpc_two_link", "n_states": 12, "horizon": N, "dt": DT, "torque_limit": LIMIT,

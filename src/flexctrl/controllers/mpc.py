@@ -65,6 +65,13 @@ The controller reads only its named ``sensors``. A steady-state Kalman filter de
 form: x_hat[k|k] = x_hat[k|k-1] + M (y[k] - C x_hat[k|k-1]) (the MPC is solved from x_hat[k|k], so
 the measurement of this sample is used), x_hat[k+1|k] = A x_hat[k|k] + B (u[k] - u0).
 
+Default sensors are the hub angles and joint deflections, with a measurement noise of 1e-4 (the
+filter trusts the model more than ``lqg``'s 1e-6). Both are robustness choices measured on the
+two-link arm designed on 2 modes per link and run on 3: the truth's hub-on-spring modes (~610
+and ~820 rad/s) lie above the Nyquist frequency at dt = 0.01 s and alias; feeding back the hub
+rates, or trusting the sensors at 1e-6, makes that loop unstable (spectral radius 1.4), while
+angles + joint deflections at 1e-4 keep it stable (0.98).
+
 Thread safety: a controller holds one CasADi solver (and its scratch buffers); run one
 simulation per controller at a time, or build one controller per thread.
 """
