@@ -326,7 +326,16 @@ def nonlinear_closed_loop(ctrl, dyn, steps):
     return np.array(times), statuses, xk
 
 
+_T0 = time.perf_counter()
+
+
+def log(msg: str) -> None:
+    """Progress on stderr (the table and the JSON line go to stdout)."""
+    print(f"[{time.perf_counter() - _T0:7.1f} s] {msg}", file=sys.stderr, flush=True)
+
+
 def main() -> None:
+    log("linear MPC closed loop")
     arm = make_arm()
     model = coupled_model(arm, (0.0, 0.0), n_modes=2)
     t0 = time.perf_counter()
@@ -346,6 +355,7 @@ def main() -> None:
         all_ok=all(s == "ok" for s in statuses + statuses_ns),
     )
 
+    log("QP solver comparison")
     # 2. QP solvers (torque limits only; then with soft deflection + rate limits)
     candidates = ["daqp", "qpoases", "osqp", "proxqp", "piqp", "highs", "qrqp", "ipqp"]
     qp_rows, viol_a, act_a, refs_a = qp_comparison(ctrl._qp, qps, ctrl.steady_state, candidates)
@@ -357,6 +367,7 @@ def main() -> None:
     _, _, _, qps_b = linear_closed_loop(ctrl_b, model, record=True)
     qp_rows_b, viol_b, act_b, _ = qp_comparison(ctrl_b._qp, qps_b, ctrl_b.steady_state, candidates)
 
+    log(f"python-control solve_ocp at 2 states (up to {PC_MAXITER} SLSQP iterations each)")
     # 3. python-control at two states of the run (moving, unconstrained; torque-limited). Tolerance:
     # the objective is strongly convex (lambda_min of its Hessian), so a feasible plan whose cost
     # exceeds the optimum by dJ lies within sqrt(2 dJ / lambda_min) of it: that bound is the
@@ -378,6 +389,7 @@ def main() -> None:
     t_pc_med = statistics.median(p["python_control_s"] for p in pc)
     speedup = t_pc_med / (lin["median_ms"] * 1e-3)
 
+    log("nonlinear MPC (RTI) closed loop")
     # 4. nonlinear MPC
     dyn = arm_dynamics(arm, n_modes=2)
     t0 = time.perf_counter()
@@ -389,6 +401,7 @@ def main() -> None:
     nm_ip = nonlinear_mpc(dyn, dt=DT, horizon=N, Q=Q_OUT, R=R, torque_limit=LIMIT, real_time_iteration=False,
                           full_state=True)
     t_ibuild = time.perf_counter() - t0
+    log("nonlinear MPC (IPOPT), 3 samples")
     it, ist, _ = nonlinear_closed_loop(nm_ip, dyn, 3)
     nl = dict(build_s=round(t_nbuild, 2), median_ms=ms(np.median(nt)), p90_ms=ms(np.percentile(nt, 90)),
               max_ms=ms(np.max(nt)), all_ok=all(s == "ok" for s in nst),
