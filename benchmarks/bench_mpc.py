@@ -236,7 +236,7 @@ def hpipm_sparse(ctrl, qps, refs_u):
         G[k * nx:(k + 1) * nx, o + blk:o + blk + nx] = -np.eye(nx)
     H[N * blk:, N * blk:] = 2 * P
     scale = 1.0 / np.max(np.diag(H))
-    tol = 1e-10
+    tol = 1e-8  # 1e-10 is never reached within 100 iterations (measured); 1e-8 is
     opts = {"N": N, "nx": [nx] * (N + 1), "nu": [nu] * N + [0], "ng": [0] * (N + 1),
             "hpipm": {"iter_max": 100, "res_g_max": tol, "res_b_max": tol, "res_d_max": tol, "res_m_max": tol},
             "error_on_fail": False}
@@ -365,7 +365,10 @@ def main() -> None:
     ctrl_b = linear_mpc(model, dt=DT, horizon=N, Q=Q_OUT, R=R, torque_limit=LIMIT, torque_rate_limit=100.0,
                         soft_limits={"joint_deflection1": 0.006})
     _, _, _, qps_b = linear_closed_loop(ctrl_b, model, record=True)
-    qp_rows_b, viol_b, act_b, _ = qp_comparison(ctrl_b._qp, qps_b, ctrl_b.steady_state, candidates)
+    # HiGHS did not return within 400 s on this set (measured): left out rather than hang the run
+    qp_rows_b, viol_b, act_b, _ = qp_comparison(ctrl_b._qp, qps_b, ctrl_b.steady_state,
+                                                [c for c in candidates if c != "highs"])
+    qp_rows_b.append(dict(solver="highs", available=True, error="not run: did not return within 400 s (hangs)"))
 
     log(f"python-control solve_ocp at 2 states (up to {PC_MAXITER} SLSQP iterations each)")
     # 3. python-control at two states of the run (moving, unconstrained; torque-limited). Tolerance:
@@ -383,7 +386,8 @@ def main() -> None:
         gap = ocp_cost(ctrl, xh, r, plan_pc) - ocp_cost(ctrl, xh, r, ours.plan)
         bound = float(np.sqrt(2.0 * max(gap, 0.0) / lam_min))
         diff = float(np.max(np.abs(plan_pc[0] - ours.u)))
-        pc.append(dict(step=k, python_control_s=round(t_pc, 2), ours_solve_ms=ms(t_ours), first_move_diff=diff,
+        pc.append(dict(step=k, python_control_s=round(t_pc, 2), ours_solve_ms=ms(t_ours),
+                       speedup_same_state=round(t_pc / t_ours), first_move_diff=diff,
                        cost_gap=float(gap), tolerance_from_gap=bound, within_tolerance=bool(diff <= bound + 1e-9),
                        python_control_converged=ok, limit_active=bool(np.max(np.abs(ours.plan)) >= LIMIT - 1e-9)))
     t_pc_med = statistics.median(p["python_control_s"] for p in pc)
@@ -431,13 +435,15 @@ def main() -> None:
                 continue
             print(f"{r_['solver']:<24}{r_['median_ms']:>11.3f}{r_['max_ms']:>9.3f}{r_['err_first_move']:>12.1e}"
                   f"{r_['err_plan']:>11.1e}{r_['failures']:>7d}")
-    print(f"\npython-control control.optimal.solve_ocp (SLSQP, ftol 1e-12, at most {PC_MAXITER} iterations), same problem")
+    print(f"\npython-control control.optimal.solve_ocp (SLSQP, ftol 1e-12, at most {PC_MAXITER} iterations), "
+          "same problem")
     print(f"{'sample':<8}{'python-control s':>17}{'ours (solve) ms':>16}{'|du0| N m':>12}{'tol from gap':>14}"
           f"{'cost gap':>11}{'limit active':>14}")
     for p in pc:
         print(f"{p['step']:<8}{p['python_control_s']:>17.2f}{p['ours_solve_ms']:>16.3f}{p['first_move_diff']:>12.1e}"
               f"{p['tolerance_from_gap']:>14.1e}{p['cost_gap']:>11.1e}{str(p['limit_active']):>14}")
-    print(f"speed-up (python-control median solve / our median closed-loop step): {speedup:,.0f}x")
+    print(f"speed-up (python-control median solve / our median closed-loop step): {speedup:,.0f}x; "
+          f"same state, solve vs solve: " + ", ".join(f"{p['speedup_same_state']:,}x" for p in pc))
     print(f"\nnonlinear MPC (RTI, EKF on hub angles + joint deflections), nonlinear 2-mode arm: median "
           f"{nl['median_ms']:.2f} ms, p90 {nl['p90_ms']:.2f} ms, max {nl['max_ms']:.2f} ms, build {nl['build_s']} s, "
           f"all ok {nl['all_ok']}, final theta {nl['final_theta']}")

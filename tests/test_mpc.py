@@ -263,6 +263,23 @@ def test_linear_mpc_settles_the_nonlinear_three_mode_arm(model, truth, mpc_limit
     assert m.residual_vibration < 0.02
 
 
+def test_gravity_holding_torque_and_absolute_limits(arm):
+    """Under gravity the torques are absolute: at rest on target the MPC holds u0; limits apply to u0 + v."""
+    g_arm = Arm(links=arm.links, payload=arm.payload, gravity=9.81)
+    cfg = (0.4, -0.6)
+    model = coupled_model(g_arm, cfg, n_modes=2)
+    u0 = np.asarray(model.u0)
+    assert np.min(np.abs(u0)) > 0.1  # a real holding torque
+    ctrl = linear_mpc(model, dt=DT, horizon=N, Q=Q_OUT, R=R, torque_limit=10.0, shortcut=False)
+    sol = ctrl.solve(np.zeros(12), cfg)
+    assert sol.ok
+    np.testing.assert_allclose(sol.u, u0, rtol=1e-9, atol=1e-9)
+    weak = 0.5 * np.max(np.abs(u0))  # a limit below the holding torque of one joint: saturate, say nothing wrong
+    ctrl = linear_mpc(model, dt=DT, horizon=N, Q=Q_OUT, R=R, torque_limit=weak)
+    sol = ctrl.solve(np.zeros(12), cfg)
+    assert sol.ok and np.max(np.abs(sol.plan)) == pytest.approx(weak)
+
+
 # --------------------------------------------------------------------------------------------
 # Nonlinear MPC
 # --------------------------------------------------------------------------------------------
@@ -321,6 +338,20 @@ def test_nmpc_rate_limit_and_infeasible_start(design_dynamics):
     u, st2, status = ctrl.solve(x, [0.4, -0.2], u_prev=np.array([4.0, 0.0]))
     assert "infeasible" in status and "fallback" in status and np.max(np.abs(u)) <= LIMIT
     assert isinstance(st2, NMPCState)
+
+
+def test_nmpc_gravity_target_is_the_static_equilibrium(arm):
+    g_dyn = arm_dynamics(Arm(links=arm.links, payload=arm.payload, gravity=9.81), n_modes=2)
+    ctrl = nonlinear_mpc(g_dyn, dt=DT, horizon=10, Q=Q_OUT, R=R, torque_limit=10.0, full_state=True,
+                         configuration=(0.4, -0.6))
+    r = np.array([0.4, -0.6])
+    xs, us = ctrl.target(r)
+    model = coupled_model(g_dyn.arm, r, n_modes=2)
+    np.testing.assert_allclose(xs, model.x0, atol=1e-12)
+    np.testing.assert_allclose(us, model.u0, atol=1e-12)
+    u, st, status = ctrl.solve(xs, r)  # at rest on target: hold it
+    assert status == "ok"
+    np.testing.assert_allclose(u, us, atol=1e-8)
 
 
 def test_ekf_tracks_the_design_model(design_dynamics):

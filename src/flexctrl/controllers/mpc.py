@@ -102,16 +102,19 @@ QP_SOLVERS: dict[str, dict] = {
     "daqp": {"daqp": {"primal_tol": 1e-9, "dual_tol": 1e-12}},
     "qpoases": {"printLevel": "none", "sparse": False, "hessian_type": "posdef",
                 "terminationTolerance": 1e-12},
-    "osqp": {"osqp": {"verbose": False, "eps_abs": 1e-10, "eps_rel": 1e-10, "max_iter": 200000,
+    # OSQP (ADMM) needs tens of thousands of iterations for 1e-6 here; capped so it fails instead of
+    # taking seconds on ill-conditioned (soft-limit) QPs
+    "osqp": {"osqp": {"verbose": False, "eps_abs": 1e-10, "eps_rel": 1e-10, "max_iter": 20000,
                       "polish": True}},
     "proxqp": {"proxqp": {"eps_abs": 1e-10, "max_iter": 10000}},
-    "piqp": {"piqp": {"verbose": False, "eps_abs": 1e-10, "eps_rel": 1e-10}},
-    "highs": {"highs": {"output_flag": False, "primal_feasibility_tolerance": 1e-10,
-                        "dual_feasibility_tolerance": 1e-10}},
+    "piqp": {"piqp": {"verbose": False, "eps_abs": 1e-12, "eps_rel": 1e-12, "eps_duality_gap_abs": 1e-12,
+                      "eps_duality_gap_rel": 1e-12}},
+    # HiGHS and ipqp stop at ~1e-4 and ~1e-3 N m on the first move whatever their feasibility and
+    # optimality tolerances (measured): accepted, but not recommended when accuracy matters
+    "highs": {"highs": {"output_flag": False}},
     "qrqp": {"print_iter": False, "print_header": False, "print_info": False,
              "constr_viol_tol": 1e-12, "dual_inf_tol": 1e-12},
-    "ipqp": {"print_iter": False, "print_header": False, "print_info": False,
-             "constr_viol_tol": 1e-12, "dual_inf_tol": 1e-12},
+    "ipqp": {"print_iter": False, "print_header": False, "print_info": False},
 }
 _DEFAULT_SOLVER = "daqp"
 
@@ -512,62 +515,60 @@ class _Condensed:
         self._o_hard = o + 2 * N * ns
 
     # -- per-step data ---------------------------------------------------------------------
-    def box(self, us):
-        """Absolute torque box as bounds on v (n_u,) (or None)."""
-        if self.torque_limit is None:
-            return None, None
-        base = self.u_abs_offset + us
-        return -self.torque_limit - base, self.torque_limit - base
-
+    # (written with broadcasting into views of the solver's buffers: np.tile and temporaries cost
+    # more than the arithmetic at these sizes)
     def first_move_bounds(self, us, u_prev):
         """Bounds of v_0: torque box intersected with the rate box around u_prev."""
-        lo = np.full(self.n_u, -np.inf)
-        hi = np.full(self.n_u, np.inf)
-        blo, bhi = self.box(us)
-        if blo is not None:
-            lo, hi = blo.copy(), bhi.copy()
+        base = self.u_abs_offset + us
+        if self.torque_limit is not None:
+            lo, hi = -self.torque_limit - base, self.torque_limit - base
+            if self.rate is not None:
+                d = u_prev - base
+                lo, hi = np.maximum(lo, d - self.rate), np.minimum(hi, d + self.rate)
+            return lo, hi
         if self.rate is not None:
-            d = u_prev - self.u_abs_offset - us
-            lo = np.maximum(lo, d - self.rate)
-            hi = np.minimum(hi, d + self.rate)
-        return lo, hi
+            d = u_prev - base
+            return d - self.rate, d + self.rate
+        return np.full(self.n_u, -np.inf), np.full(self.n_u, np.inf)
 
-    def fill(self, e0, xs, us, u_prev):
+    def fill(self, e0, xs, us, u_prev, first=None):
         """Fill the QP vectors for initial error e0, steady state (xs, us), last torque u_prev."""
         qp, N, nu, nv = self.qp, self.N, self.n_u, self.nv
-        qp.g[:nv] = (self.Gv @ e0) * self.scale
-        blo, bhi = self.box(us)
-        if blo is None:
-            qp.lbx[:nv] = -np.inf
-            qp.ubx[:nv] = np.inf
+        np.multiply(self.Gv @ e0, self.scale, out=qp.g[:nv])
+        lbx, ubx = qp.lbx[:nv].reshape(N, nu), qp.ubx[:nv].reshape(N, nu)
+        if self.torque_limit is None:
+            lbx[:] = -np.inf
+            ubx[:] = np.inf
         else:
-            qp.lbx[:nv] = np.tile(blo, N)
-            qp.ubx[:nv] = np.tile(bhi, N)
-        lo, hi = self.first_move_bounds(us, u_prev)
-        qp.lbx[:nu], qp.ubx[:nu] = lo, hi
+            base = self.u_abs_offset + us
+            lbx[:] = -self.torque_limit - base
+            ubx[:] = self.torque_limit - base
+        lbx[0], ubx[0] = self.first_move_bounds(us, u_prev) if first is None else first
         if self.ns:
             o, ns = self._o_soft, self.ns
-            off = self.Psi_s @ e0 + np.tile(self.Cs @ xs + self.soft_y0, N)
-            lim = np.tile(self.soft_lim, N)
-            qp.lba[o:o + N * ns] = -lim - off
-            qp.uba[o + N * ns:o + 2 * N * ns] = lim - off
+            off = (self.Psi_s @ e0).reshape(N, ns) + (self.Cs @ xs + self.soft_y0)
+            np.subtract(-self.soft_lim, off, out=qp.lba[o:o + N * ns].reshape(N, ns))
+            np.subtract(self.soft_lim, off, out=qp.uba[o + N * ns:o + 2 * N * ns].reshape(N, ns))
         if self.nh:
             o, nh = self._o_hard, self.nh
-            off = self.Psi_h @ e0 + np.tile(self.Ch @ xs + self.hard_y0, N)
-            lim = np.tile(self.hard_lim, N)
-            qp.lba[o:o + N * nh] = -lim - off
-            qp.uba[o:o + N * nh] = lim - off
+            off = (self.Psi_h @ e0).reshape(N, nh) + (self.Ch @ xs + self.hard_y0)
+            np.subtract(-self.hard_lim, off, out=qp.lba[o:o + N * nh].reshape(N, nh))
+            np.subtract(self.hard_lim, off, out=qp.uba[o:o + N * nh].reshape(N, nh))
 
     def unconstrained(self, e0):
         """The exact unconstrained minimiser z* = (-Kfull e0, 0) and whether it is feasible."""
+        qp, nv = self.qp, self.nv
         z = np.zeros(self.nz)
-        z[:self.nv] = -(self.Kfull @ e0)
-        qp = self.qp
-        feasible = bool(np.all(z >= qp.lbx) and np.all(z <= qp.ubx))
-        if feasible and self.m:
-            Az = self.Acon @ z
-            feasible = bool(np.all(Az >= qp.lba) and np.all(Az <= qp.uba))
-        return z, feasible
+        v = z[:nv]
+        np.negative(self.Kfull @ e0, out=v)
+        # the slacks (zero) always satisfy their bounds; only v and the rows need checking
+        if not ((v >= qp.lbx[:nv]).all() and (v <= qp.ubx[:nv]).all()):
+            return z, False
+        if self.m:
+            Az = self.Acon[:, :nv] @ v
+            if not ((Az >= qp.lba).all() and (Az <= qp.uba).all()):
+                return z, False
+        return z, True
 
     def slack_ratio(self, z) -> float:
         """Largest predicted soft violation relative to its limit."""
@@ -749,7 +750,7 @@ class LinearMPC:
         reasons = []
         cond = self._qp
         lo, hi = cond.first_move_bounds(us, u_prev)
-        if np.any(lo > hi):
+        if (lo > hi).any():
             i = int(np.argmax(lo - hi))
             reasons.append(
                 f"infeasible: joint {i + 1} cannot reach the torque limit +/-{self.torque_limit[i]:.4g} N m "
@@ -757,7 +758,7 @@ class LinearMPC:
                 f"{self.torque_rate_limit[i]:.4g} N m/s"
             )
         else:
-            sol = self._run(cond, e0, xs, us, u_prev, state)
+            sol = self._run(cond, e0, xs, us, u_prev, state, first=(lo, hi))
             if sol is not None and not isinstance(sol, str):
                 return sol
             reasons.append(sol)
@@ -770,9 +771,9 @@ class LinearMPC:
         # last resort: a closed-form move inside the actuator limits
         return self._fallback_move(e0, us, u_prev, state, "; ".join(reasons))
 
-    def _run(self, cond: _Condensed, e0, xs, us, u_prev, state: MPCState):
+    def _run(self, cond: _Condensed, e0, xs, us, u_prev, state: MPCState, first=None):
         """Solve one condensed QP: an MPCSolution, or a string saying why not."""
-        cond.fill(e0, xs, us, u_prev)
+        cond.fill(e0, xs, us, u_prev, first)
         qp = cond.qp
         it = 0
         used = self.solver
@@ -793,23 +794,21 @@ class LinearMPC:
             if not ok:
                 return f"QP failed ({why})"
             z, lam_x, lam_a = qp.x.copy(), qp.lam_x.copy(), qp.lam_a.copy()
-        nv, nu = cond.nv, cond.n_u
-        v = z[:nv].reshape(cond.N, nu)
-        plan = self.u0 + us + v
-        # guard against solver tolerance: the torque box is physical, never exceed it
-        if self.torque_limit is not None:
-            excess = np.max(np.abs(plan) - self.torque_limit)
-            if excess > 1e-6 * max(1.0, float(np.max(self.torque_limit))):
-                return f"QP solution violates the torque limit by {excess:.3g} N m"
-            plan = np.clip(plan, -self.torque_limit, self.torque_limit)
+        plan = z[:cond.nv].reshape(cond.N, cond.n_u) + (self.u0 + us)
         u = plan[0].copy()
-        if self.torque_rate_limit is not None:
-            rate = self.torque_rate_limit * self.dt
-            u = np.clip(u, u_prev - rate, u_prev + rate)
-            if self.torque_limit is not None:
-                u = np.clip(u, -self.torque_limit, self.torque_limit)
-        return MPCSolution(u=u, plan=plan, status="ok", slack=cond.slack_ratio(z), iterations=it, solver=used,
-                           z=z, lam_x=lam_x, lam_a=lam_a)
+        if used != "unconstrained":  # (the shortcut's plan was checked against every bound exactly)
+            lim = self.torque_limit
+            # guard against solver tolerance: the torque box is physical, never exceed it
+            if lim is not None:
+                excess = float((np.abs(plan) - lim).max())
+                if excess > 1e-6 * max(1.0, float(lim.max())):
+                    return f"QP solution violates the torque limit by {excess:.3g} N m"
+                np.clip(plan, -lim, lim, out=plan)
+                u = plan[0].copy()
+            if self.torque_rate_limit is not None:
+                u = self._project(u, u_prev)
+        return MPCSolution(u=u, plan=plan, status="ok", slack=cond.slack_ratio(z) if cond.ns else 0.0,
+                           iterations=it, solver=used, z=z, lam_x=lam_x, lam_a=lam_a)
 
     def _project(self, u, u_prev):
         """Onto the actuator set: rate box, then the torque box (which wins where they conflict)."""
@@ -1005,9 +1004,9 @@ def linear_mpc(model: CoupledModel, *, dt: float, horizon: int, Q, R, P=None, to
     rhs = np.vstack([np.zeros((n_x, len(track))), np.eye(len(track))])
     Nsol = np.linalg.lstsq(Mss, rhs, rcond=None)[0]
     if not np.allclose(Mss @ Nsol, rhs, atol=1e-8 * max(1.0, np.abs(Mss).max())):
-        raise ParameterError(f"the outputs {list(track)} cannot be held at an arbitrary steady state by the torques "
-                             "(the steady-state equations are singular, e.g. the end effector of a stretched arm); choose "
-                             "another design configuration or other tracked outputs")
+        raise ParameterError(f"tracking: the outputs {list(track)} cannot be held at an arbitrary steady state by "
+                             "the torques (the steady-state equations are singular, e.g. the end effector of a "
+                             "stretched arm); choose another design configuration or other tracked outputs")
     Nx, Nu = Nsol[:n_x], Nsol[n_x:]
     r0 = np.asarray(model.y0, float)[rows_t]
 

@@ -60,7 +60,6 @@ from typing import Any, Protocol
 import casadi as ca
 import control
 import numpy as np
-import scipy.linalg
 
 from ..errors import ParameterError, SolverError
 from ..models.arm import ArmDynamics
@@ -486,7 +485,7 @@ class NonlinearMPC:
             name = f"theta{i + 1}"
             if name in self.sensors and not self.full_state:
                 theta[i] = y0[self.sensors.index(name)]
-        xg, ug = self.target(theta)
+        xg, _ = self.target(theta)
         return NMPCState(estimator=self.estimator.start(y0, xg), u_prev=self.target(r0)[1].copy())
 
     def step(self, state: NMPCState, y, r) -> ControllerStep:
