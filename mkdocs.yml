@@ -107,6 +107,7 @@ nav:
           - flexctrl.controllers.shaping_plots: api/flexctrl.controllers.shaping_plots.md
           - flexctrl.controllers.mpc: api/flexctrl.controllers.mpc.md
           - flexctrl.controllers.nmpc: api/flexctrl.controllers.nmpc.md
+          - flexctrl.controllers.qp: api/flexctrl.controllers.qp.md
       - flexctrl.simulate: api/flexctrl.simulate.md
       - Robustness:
           - flexctrl.robustness: api/flexctrl.robustness.md

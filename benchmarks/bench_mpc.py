@@ -39,7 +39,8 @@ import control
 import control.optimal as opt
 import numpy as np
 
-from flexctrl.controllers.mpc import QP_SOLVERS, _QPSolver, linear_mpc
+from flexctrl.controllers.mpc import linear_mpc
+from flexctrl.controllers.qp import LeastDistanceQP, QPSolver
 from flexctrl.controllers.nmpc import nonlinear_mpc
 from flexctrl.models.arm import arm_dynamics
 from flexctrl.models.linearize import coupled_model
@@ -152,7 +153,7 @@ def qp_comparison(cond, qps, us_of, solvers):
         cond.fill(xh - xs, xs, us, u_prev)
         q = cond.qp
         data.append(tuple(np.array(v) for v in (q.g, q.lba, q.uba, q.lbx, q.ubx)))
-    ref_solver = _QPSolver("ref", "qpoases", H, A, options={"terminationTolerance": 1e-14})
+    ref_solver = QPSolver("ref", "qpoases", H, A, options={"terminationTolerance": 1e-14})
     refs, worst_viol, n_active = [], 0.0, []
     for g, lba, uba, lbx, ubx in data:
         for name, v in zip(("g", "lba", "uba", "lbx", "ubx"), (g, lba, uba, lbx, ubx)):
@@ -166,20 +167,26 @@ def qp_comparison(cond, qps, us_of, solvers):
         refs.append(zz)
         n_active.append(int(np.sum(np.abs(lx) > 0) + np.sum(np.abs(la) > 0)))
     rows = []
-    for name in solvers:
+    # daqp twice: as flexctrl calls it (least-distance form, qp.LeastDistanceQP) and on the QP as it is
+    variants = [(n, "ldp" if n == "daqp" else "as is") for n in solvers]
+    if "daqp" in solvers:
+        variants.insert(solvers.index("daqp") + 1, ("daqp", "as is"))
+    for name, form in variants:
+        label = {"ldp": f"{name} (least-distance)", "as is": name if name != "daqp" else "daqp (QP as is)"}[form]
         if not ca.has_conic(name):
-            rows.append(dict(solver=name, available=False))
+            rows.append(dict(solver=label, available=False))
             continue
         try:
-            s = _QPSolver(f"cmp_{name}", name, H, A)
+            s = (LeastDistanceQP(f"cmp_{name}_ldp", name, H, A, cond.nv) if form == "ldp"
+                 else QPSolver(f"cmp_{name}", name, H, A))
         except Exception as exc:  # noqa: BLE001 - report, do not stop the benchmark
-            rows.append(dict(solver=name, available=True, error=str(exc).splitlines()[0][:80]))
+            rows.append(dict(solver=label, available=True, error=str(exc).splitlines()[0][:80]))
             continue
         times, err_u, err_z, fails = [], 0.0, 0.0, 0
         with quiet_stdout():  # OSQP prints "Polishing not needed" from C whatever its verbosity
             for (g, lba, uba, lbx, ubx), zref in zip(data, refs):
                 err_u, err_z, fails = _replay_one(s, cond, g, lba, uba, lbx, ubx, zref, times, err_u, err_z, fails)
-        rows.append(dict(solver=name, available=True, median_ms=ms(np.median(times)), max_ms=ms(np.max(times)),
+        rows.append(dict(solver=label, available=True, median_ms=ms(np.median(times)), max_ms=ms(np.max(times)),
                          err_first_move=err_u, err_plan=err_z, failures=fails))
     return rows, worst_viol, n_active, refs
 

@@ -23,6 +23,7 @@ import pytest
 from flexctrl.controllers.lqr import lqr_design
 from flexctrl.controllers.mpc import QP_SOLVERS, LinearMPC, MPCState, linear_mpc
 from flexctrl.controllers.nmpc import NMPCState, extended_kalman_filter, nonlinear_mpc
+from flexctrl.controllers.qp import LeastDistanceQP, QPSolver
 from flexctrl.errors import ParameterError
 from flexctrl.models.arm import arm_dynamics
 from flexctrl.models.linearize import coupled_model
@@ -133,6 +134,47 @@ def test_constrained_shortcut_and_solver_agree(model, mpc_limited):
     assert a.ok and b.ok and a.solver == "daqp"
     assert np.max(np.abs(a.plan)) == pytest.approx(LIMIT)
     np.testing.assert_allclose(a.plan, b.plan, atol=1e-9)
+
+
+def test_least_distance_form_is_the_same_qp(model):
+    """DAQP's least-distance form (qp.LeastDistanceQP) returns the QP's own solution and multipliers.
+
+    Checked on a QP with every row type (torque box, rate rows, soft-limit rows with slacks), from a
+    state that activates them, against qpOASES on the QP as it is and against the KKT conditions
+    written in the original variables (CasADi's convention: H z + g + lam_x + A' lam_a = 0).
+    """
+    if not ca.has_conic("qpoases"):
+        pytest.skip("qpoases not in this CasADi build")
+    ctrl = linear_mpc(model, dt=DT, horizon=N, Q=Q_OUT, R=R, torque_limit=LIMIT, torque_rate_limit=100.0,
+                      soft_limits={"joint_deflection1": 0.006}, shortcut=False)
+    cond = ctrl._qp
+    assert isinstance(cond.qp, LeastDistanceQP)
+    x, r = np.r_[-0.5, 0.3, np.zeros(10)], np.zeros(2)
+    xs, us = ctrl.steady_state(r)
+    cond.fill(x - xs, xs, us, np.zeros(2))
+    ref = QPSolver("ref_as_is", "qpoases", cond.H, cond.Acon, options={"terminationTolerance": 1e-14})
+    for name in ("g", "lba", "uba", "lbx", "ubx"):
+        getattr(ref, name)[:] = getattr(cond.qp, name)
+    assert cond.qp.solve()[0] and ref.solve()[0]
+    z, lx, la = cond.qp.x, cond.qp.lam_x, cond.qp.lam_a
+    active = int(np.sum(lx != 0) + np.sum(la != 0))
+    assert active >= 5 and np.any(la != 0) and np.any(lx[:cond.nv] != 0)   # rows and bounds both active
+    np.testing.assert_allclose(z, ref.x, atol=1e-9 * max(1.0, np.abs(ref.x).max()))
+    np.testing.assert_allclose(lx, ref.lam_x, atol=1e-7 * np.abs(ref.lam_x).max())
+    np.testing.assert_allclose(la, ref.lam_a, atol=1e-7 * max(np.abs(ref.lam_a).max(), 1e-300))
+    stationarity = cond.H @ z + cond.qp.g + lx + cond.Acon.T @ la
+    assert np.max(np.abs(stationarity)) < 1e-9 * np.abs(cond.qp.g).max()
+    slack = 1e-9 * max(1.0, np.abs(z).max())
+    assert np.all(z >= cond.qp.lbx - slack) and np.all(z <= cond.qp.ubx + slack)
+    Az = cond.Acon @ z
+    assert np.all(Az >= cond.qp.lba - slack) and np.all(Az <= cond.qp.uba + slack)
+
+
+def test_least_distance_form_rejects_a_coupled_slack_hessian():
+    H = np.eye(3)
+    H[0, 2] = H[2, 0] = 0.1
+    with pytest.raises(ValueError, match="blkdiag"):
+        LeastDistanceQP("bad", "daqp", H, np.zeros((0, 3)), 2)
 
 
 # --------------------------------------------------------------------------------------------

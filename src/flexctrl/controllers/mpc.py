@@ -25,11 +25,14 @@ Formulation and solver
 The QP is condensed (e_k eliminated, E = Phi e_0 + Gamma V): its Hessian, constraint matrix and
 the maps from (e_0, r, u_{-1}) to its vectors are computed once at construction; every step only
 fills vectors. The solver is a CasADi ``conic`` built once with a fixed sparsity and called
-through a :class:`casadi.FunctionBuffer` (no per-call conversion). The default, ``"daqp"`` (dual
-active set on the dense condensed QP), was chosen by accuracy and speed against the other QP
-solvers CasADi ships; ``benchmarks/bench_mpc.py`` prints the comparison (accuracy against a
-KKT-polished reference solution and time per step for each candidate). Every candidate runs with
-tolerances that give the first move to better than 1e-6 N m where it can.
+through a :class:`casadi.FunctionBuffer` (no per-call conversion; :mod:`flexctrl.controllers.qp`).
+The default, ``"daqp"`` (dual active set on the dense condensed QP), was chosen by accuracy and
+speed against the other QP solvers CasADi ships; ``benchmarks/bench_mpc.py`` prints the comparison
+(accuracy against a KKT-polished reference solution and time per step for each candidate). Every
+candidate runs with tolerances that give the first move to better than 1e-6 N m where it can.
+DAQP receives the QP in least-distance form (the constant Hessian factorised once, H = L L', the
+variables w = L' V): the same problem, but CasADi's plugin would otherwise refactorise H at every
+call (:class:`~flexctrl.controllers.qp.LeastDistanceQP`; 0.36 -> 0.16 ms per QP on the benchmark).
 
 Exact unconstrained shortcut: the Hessian is factorised once, so the unconstrained minimiser
 V* = -H^-1 g costs one matrix-vector product. If it satisfies every constraint it *is* the QP
@@ -83,7 +86,6 @@ import numbers
 from dataclasses import dataclass, field
 from typing import Any
 
-import casadi as ca
 import control
 import numpy as np
 import scipy.linalg
@@ -92,31 +94,10 @@ from ..errors import ParameterError, SolverError
 from ..models.linearize import CoupledModel
 from .base import ControllerStep, sensor_rows
 from .lqr import _check_model, _weight_matrix
+from .qp import _DEFAULT_SOLVER, QP_SOLVERS, qp_solver
 
 __all__ = ["LinearMPC", "MPCState", "MPCSolution", "linear_mpc", "QP_SOLVERS"]
 
-#: CasADi QP plugins accepted by ``solver=`` and the options flexctrl passes to each. The tolerances
-#: are set so that every solver that can returns the first move to better than 1e-6 N m on the
-#: benchmark problem (``benchmarks/bench_mpc.py`` measures it). ``"auto"`` picks ``"daqp"``.
-QP_SOLVERS: dict[str, dict] = {
-    "daqp": {"daqp": {"primal_tol": 1e-9, "dual_tol": 1e-12}},
-    "qpoases": {"printLevel": "none", "sparse": False, "hessian_type": "posdef",
-                "terminationTolerance": 1e-12},
-    # OSQP (ADMM) needs tens of thousands of iterations for 1e-6 here; capped so it fails instead of
-    # taking seconds on ill-conditioned (soft-limit) QPs
-    "osqp": {"osqp": {"verbose": False, "eps_abs": 1e-10, "eps_rel": 1e-10, "max_iter": 20000,
-                      "polish": True}},
-    "proxqp": {"proxqp": {"eps_abs": 1e-10, "max_iter": 10000}},
-    "piqp": {"piqp": {"verbose": False, "eps_abs": 1e-12, "eps_rel": 1e-12, "eps_duality_gap_abs": 1e-12,
-                      "eps_duality_gap_rel": 1e-12}},
-    # HiGHS and ipqp stop at ~1e-4 and ~1e-3 N m on the first move whatever their feasibility and
-    # optimality tolerances (measured): accepted, but not recommended when accuracy matters
-    "highs": {"highs": {"output_flag": False}},
-    "qrqp": {"print_iter": False, "print_header": False, "print_info": False,
-             "constr_viol_tol": 1e-12, "dual_inf_tol": 1e-12},
-    "ipqp": {"print_iter": False, "print_header": False, "print_info": False},
-}
-_DEFAULT_SOLVER = "daqp"
 
 
 # --------------------------------------------------------------------------------------------
@@ -264,74 +245,6 @@ def _kalman_filter(Ad, Bd, ss, sensors, y0, options) -> _KalmanFilter:
 # --------------------------------------------------------------------------------------------
 # QP solver wrapper (CasADi conic behind a FunctionBuffer)
 # --------------------------------------------------------------------------------------------
-
-
-class _QPSolver:
-    """A CasADi ``conic`` of fixed sparsity, called with minimal overhead.
-
-    min 1/2 z'Hz + g'z  s.t.  lba <= A z <= uba,  lbx <= z <= ubx.  The public numpy arrays
-    ``g, lba, uba, lbx, ubx, x0, lam_x0, lam_a0`` (and ``h`` for a changing Hessian) are bound to
-    the solver's inputs: fill them in place, then call :meth:`solve`.
-    """
-
-    def __init__(self, name: str, solver: str, H: np.ndarray, A: np.ndarray, *, options=None,
-                 h_pattern: np.ndarray | None = None, a_pattern: np.ndarray | None = None):
-        if solver not in QP_SOLVERS:
-            raise ParameterError(f"solver must be 'auto' or one of {sorted(QP_SOLVERS)}, got {solver!r}")
-        if not ca.has_conic(solver):
-            raise ParameterError(f"the CasADi QP plugin {solver!r} is not available in this CasADi build")
-        n, m = H.shape[0], A.shape[0]
-        # fixed structural patterns (a changing Hessian passes the union of its possible nonzeros)
-        self._hp = (H != 0) if h_pattern is None else np.asarray(h_pattern, bool)
-        self._ap = (A != 0) if a_pattern is None else np.asarray(a_pattern, bool)
-        sp_h = ca.sparsify(ca.DM(self._hp.astype(float))).sparsity() if self._hp.any() else ca.Sparsity(n, n)
-        sp_a = ca.sparsify(ca.DM(self._ap.astype(float))).sparsity() if self._ap.any() else ca.Sparsity(m, n)
-        opts = dict(QP_SOLVERS[solver])
-        if options:
-            opts.update(options)
-        opts["error_on_fail"] = False
-        self.solver = solver
-        self.n, self.m = n, m
-        self.f = ca.conic(name, solver, {"h": sp_h, "a": sp_a}, opts)
-        self.buf, self._eval = self.f.buffer()
-        names = self.f.name_in()
-        self._in = {nm: np.zeros(self.f.nnz_in(i)) for i, nm in enumerate(names)}
-        for i, nm in enumerate(names):
-            self.buf.set_arg(i, memoryview(self._in[nm]))
-        self._out = {nm: np.zeros(self.f.nnz_out(i)) for i, nm in enumerate(self.f.name_out())}
-        for i, nm in enumerate(self.f.name_out()):
-            self.buf.set_res(i, memoryview(self._out[nm]))
-        self.g, self.lba, self.uba = self._in["g"], self._in["lba"], self._in["uba"]
-        self.lbx, self.ubx = self._in["lbx"], self._in["ubx"]
-        self.x0, self.lam_x0, self.lam_a0 = self._in["x0"], self._in["lam_x0"], self._in["lam_a0"]
-        self.x, self.lam_x, self.lam_a = self._out["x"], self._out["lam_x"], self._out["lam_a"]
-        # CasADi stores nonzeros column by column: numpy's row-major mask of the transpose
-        self._hpt, self._apt = self._hp.T.copy(), self._ap.T.copy()
-        self.set_hessian(H)
-        self.set_constraint_matrix(A)
-
-    def set_hessian(self, H: np.ndarray) -> None:
-        """New Hessian values (same sparsity pattern), e.g. for a real-time iteration."""
-        self._in["h"][:] = H.T[self._hpt]
-
-    def set_constraint_matrix(self, A: np.ndarray) -> None:
-        """New constraint-matrix values (same sparsity pattern)."""
-        self._in["a"][:] = A.T[self._apt]
-
-    def solve(self) -> tuple[bool, str, int]:
-        """Run the solver on the current vectors: (success, status text, iterations)."""
-        if np.any(self.lbx > self.ubx) or np.any(self.lba > self.uba):
-            return False, "infeasible bounds (lower > upper)", 0
-        try:
-            self._eval()
-        except RuntimeError as exc:  # e.g. an assertion inside the plugin
-            return False, f"{self.solver} raised: {str(exc).splitlines()[-1][:200]}", 0
-        st = self.buf.stats()
-        ok = bool(st.get("success", False)) and bool(np.all(np.isfinite(self.x)))
-        it = int(st.get("iter_count", -1))
-        if ok:
-            return True, "ok", it
-        return False, f"{self.solver}: {st.get('return_status', '?')} ({st.get('unified_return_status', '?')})", it
 
 
 # --------------------------------------------------------------------------------------------
@@ -496,7 +409,7 @@ class _Condensed:
         # exact unconstrained minimiser: V* = -Kfull e_0 (the scaling cancels)
         self.Kfull = np.linalg.solve(Hv, Gv)
         self.H = H * self.scale                     # the QP's (scaled) Hessian, kept for benchmarks
-        self.qp = _QPSolver(name, solver, self.H, Acon, options=solver_options)
+        self.qp = qp_solver(name, solver, self.H, Acon, nv, options=solver_options)
         m = Acon.shape[0]
         self.m = m
         inf = np.inf
@@ -803,7 +716,7 @@ class LinearMPC:
                 excess = float((np.abs(plan) - lim).max())
                 if excess > 1e-6 * max(1.0, float(lim.max())):
                     return f"QP solution violates the torque limit by {excess:.3g} N m"
-                np.clip(plan, -lim, lim, out=plan)
+                np.minimum(np.maximum(plan, -lim, out=plan), lim, out=plan)  # (np.clip's wrapper costs 15 us)
                 u = plan[0].copy()
             if self.torque_rate_limit is not None:
                 u = self._project(u, u_prev)

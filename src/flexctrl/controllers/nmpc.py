@@ -66,7 +66,8 @@ from ..models.arm import ArmDynamics
 from ..models.linearize import static_equilibrium
 from .base import ControllerStep
 from .lqr import _weight_matrix
-from .mpc import QP_SOLVERS, _check_dt, _check_horizon, _default_sensors, _positive_vector, _QPSolver
+from .mpc import _check_dt, _check_horizon, _default_sensors, _positive_vector
+from .qp import QP_SOLVERS, QPSolver
 
 __all__ = ["NonlinearMPC", "NMPCState", "ExtendedKalmanFilter", "EKFState", "StateEstimator",
            "nonlinear_mpc", "extended_kalman_filter"]
@@ -889,7 +890,7 @@ def nonlinear_mpc(dynamics: ArmDynamics, *, dt: float, horizon: int, Q, R, torqu
         for k in range(1, N if rl is not None else 1):
             D[(k - 1) * n:k * n, k * n:(k + 1) * n] = np.eye(n)
             D[(k - 1) * n:k * n, (k - 1) * n:k * n] = -np.eye(n)
-        qp = _QPSolver("nmpc_rti_qp", solver, np.eye(N * n), D, h_pattern=np.ones((N * n, N * n), bool))
+        qp = QPSolver("nmpc_rti_qp", solver, np.eye(N * n), D, h_pattern=np.ones((N * n, N * n), bool))
     else:
         nlp = _build_ipopt(dynamics, N=N, dt=dt, substeps=substeps, Q=Qm, R=Rm, P=Pm, torque_limit=tl, rate=rl,
                            options=ipopt_options)
