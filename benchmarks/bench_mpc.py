@@ -45,7 +45,7 @@ from flexctrl.controllers.nmpc import nonlinear_mpc
 from flexctrl.models.arm import arm_dynamics
 from flexctrl.models.linearize import coupled_model
 from flexctrl.params import Arm, Link, Payload
-from flexctrl.simulate import Maneuver
+from flexctrl.simulation import Maneuver
 
 DT, N, LIMIT, R = 0.01, 50, 2.0, 1e-2
 Q_OUT = {"theta1": 1e4, "theta2": 1e4, "theta1_dot": 1.0, "theta2_dot": 1.0,

@@ -24,7 +24,7 @@ from flexctrl.controllers import input_shaper, joint_pd, lqg, lqr_design  # noqa
 from flexctrl.io import atomic_write, png_bytes  # noqa: E402
 from flexctrl.plotting import plot_response  # noqa: E402
 from flexctrl.robustness import closed_loop_modes  # noqa: E402
-from flexctrl.simulate import Maneuver, metrics, simulate  # noqa: E402
+from flexctrl.simulation import Maneuver, metrics, simulate  # noqa: E402
 
 out = Path(sys.argv[1] if len(sys.argv) > 1 else "controllers")
 links = [

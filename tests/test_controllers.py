@@ -13,7 +13,7 @@ from flexctrl.controllers.shaping import input_shaper
 from flexctrl.models.arm import arm_dynamics
 from flexctrl.models.linearize import coupled_model
 from flexctrl.robustness.closed_loop import closed_loop, closed_loop_modes
-from flexctrl.simulate import Maneuver, metrics, simulate
+from flexctrl.simulation import Maneuver, metrics, simulate
 
 DT = 0.002
 

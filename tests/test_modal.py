@@ -75,7 +75,7 @@ def test_wave_numbers_match_live_mpmath(K, L, G, m):
 def test_inadmissible_seed_set_with_opt_in():
     case = next(c for c in TABLE if not c["admissible"])
     ref = np.array([float(x) for x in case["wave_numbers"]])
-    with pytest.warns(NotCertifiedWarning):
+    with pytest.warns(NotCertifiedWarning), pytest.warns(flexctrl.InadmissibleTipBodyWarning):
         alpha = flexctrl.wave_numbers(_K(case["K"]), case["Lambda"], case["Gamma"], case["mu"],
                                       n_modes=ref.size, allow_inadmissible=True)
     np.testing.assert_allclose(alpha, ref, rtol=1e-12)

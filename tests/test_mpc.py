@@ -28,7 +28,7 @@ from flexctrl.errors import ParameterError
 from flexctrl.models.arm import arm_dynamics
 from flexctrl.models.linearize import coupled_model
 from flexctrl.params import Arm, Link, Payload
-from flexctrl.simulate import Maneuver, metrics, simulate
+from flexctrl.simulation import Maneuver, metrics, simulate
 
 DT = 0.01
 N = 50

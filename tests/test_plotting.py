@@ -9,7 +9,7 @@ import flexctrl
 from flexctrl import plotting
 from flexctrl.controllers.pd import joint_pd
 from flexctrl.models.arm import arm_dynamics
-from flexctrl.simulate import Maneuver, simulate
+from flexctrl.simulation import Maneuver, simulate
 
 
 @pytest.fixture(scope="module")

@@ -60,3 +60,43 @@ def test_bad_input_exits_2_without_output(tmp_path, capsys):
     assert not out.exists()
     assert main(["seed-figures", "--figures", "12", "--out", str(out)]) == 2
     assert not out.exists()
+
+
+# the public names the issues make a contract of, with the object each must be
+CONTRACT_NAMES = {
+    "wave_numbers": "flexctrl.modal.roots", "mode_shapes": "flexctrl.modal.shapes",
+    "link_model": "flexctrl.models.link", "coupled_model": "flexctrl.models.linearize",
+    "arm_dynamics": "flexctrl.models.arm", "Arm": "flexctrl.params", "Link": "flexctrl.params",
+    "Payload": "flexctrl.params", "input_shaper": "flexctrl.controllers.shaping",
+    "simulate": "flexctrl.simulation", "closed_loop": "flexctrl.robustness.closed_loop",
+    "stability_interval": "flexctrl.robustness.interval", "linear_mpc": "flexctrl.controllers.mpc",
+    "nonlinear_mpc": "flexctrl.controllers.nmpc", "run_design": "flexctrl.report",
+}
+
+
+@pytest.mark.parametrize("name", sorted(CONTRACT_NAMES))
+def test_contract_names_at_the_top_level(name):
+    import importlib
+
+    import flexctrl
+
+    obj = getattr(flexctrl, name)
+    assert obj is getattr(importlib.import_module(CONTRACT_NAMES[name]), name)
+    assert callable(obj) and name in flexctrl.__all__ and name in dir(flexctrl)
+
+
+def test_every_lazy_name_resolves_and_unknown_names_fail():
+    import flexctrl
+
+    for name in flexctrl.__all__:
+        assert getattr(flexctrl, name) is not None
+    with pytest.raises(AttributeError, match="no attribute 'simulat'"):
+        flexctrl.simulat  # noqa: B018
+
+
+def test_import_flexctrl_loads_no_numerical_back_end():
+    """`import flexctrl` (and so the CLI's start) must not pull in numba, CasADi or python-control."""
+    code = ("import sys, flexctrl, flexctrl.cli; "
+            "print(sorted(m for m in ('numba', 'casadi', 'control', 'matplotlib') if m in sys.modules))")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout
+    assert out.strip() == "[]"

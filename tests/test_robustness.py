@@ -254,7 +254,7 @@ def test_lean_loop_matrix_equals_closed_loop_matrix(plants, lqi, pd):
 
 def test_sweep_margins_and_manoeuvre_columns(arm, lqi, plants):
     from flexctrl.robustness.evaluate import _margins
-    from flexctrl.simulate import Maneuver
+    from flexctrl.simulation import Maneuver
 
     man = Maneuver(start=(0.0, 0.0), goal=(0.2, -0.1), duration=0.3)
     r = sweep_1d(lqi, arm, joint=0, stiffness_range=(60.0, 300.0), n_points=3, n_modes_truth=N_TRUTH, margins=True,

@@ -2,9 +2,20 @@
 
 The pipeline runs one way: :mod:`flexctrl.params` (SI parameters and the seed's dimensionless
 groups) -> :mod:`flexctrl.modal` (frequency equation, certified wave numbers, eq. 30 modes) ->
-:mod:`flexctrl.models` (per-link, coupled nonlinear, linearised) -> controllers -> simulation ->
-robustness -> report.
+:mod:`flexctrl.models` (per-link, coupled nonlinear, linearised) -> :mod:`flexctrl.controllers`
+-> :mod:`flexctrl.simulation` -> :mod:`flexctrl.robustness` -> :mod:`flexctrl.report`.
+
+The names most users need are available here, e.g. ``flexctrl.wave_numbers``,
+``flexctrl.coupled_model``, ``flexctrl.input_shaper``, ``flexctrl.simulate``,
+``flexctrl.closed_loop``, ``flexctrl.stability_interval``. They are imported on first use
+(PEP 562), so ``import flexctrl`` and the command line stay quick: the numerical back ends
+(numba, CasADi, python-control) load only when something needs them.
 """
+
+from __future__ import annotations
+
+import importlib
+from typing import TYPE_CHECKING
 
 from .errors import (
     InadmissibleTipBodyError,
@@ -13,48 +24,64 @@ from .errors import (
     ParameterError,
     SolverError,
 )
-from .modal import (
-    ModeShapes,
-    characteristic_function,
-    count_wave_numbers_below,
-    eq25,
-    frequency_determinant,
-    frequency_matrix,
-    mode_shapes,
-    wave_numbers,
-)
-from .models import (
-    ArmDynamics,
-    CoupledModel,
-    LinkModel,
-    LumpingPolicy,
-    arm_dynamics,
-    coupled_model,
-    link_model,
-    lumped_tip_bodies,
-)
-from .params import (
-    Arm,
-    DimensionlessGroups,
-    Link,
-    Payload,
-    TipBody,
-    dimensionless_groups,
-    rad_per_s_to_wave_number,
-    time_scale,
-    wave_number_to_hz,
-    wave_number_to_rad_per_s,
-)
 
 __version__ = "0.1.0"
 
+#: public name -> the module that defines it (relative to the package)
+_LAZY: dict[str, str] = {}
+for _module, _names in {
+    "params": ("Arm", "DimensionlessGroups", "Link", "Payload", "TipBody", "dimensionless_groups",
+               "rad_per_s_to_wave_number", "time_scale", "wave_number_to_hz", "wave_number_to_rad_per_s"),
+    "modal": ("ModeShapes", "characteristic_function", "count_wave_numbers_below", "eq25",
+              "frequency_determinant", "frequency_matrix", "mode_shapes", "wave_numbers"),
+    "models": ("ArmDynamics", "CoupledModel", "LinkModel", "LumpingPolicy", "arm_dynamics", "coupled_model",
+               "link_model", "lumped_tip_bodies", "static_equilibrium"),
+    "controllers": ("ControllerStep", "LinearController", "LQRDesign", "joint_pd", "lqr_design", "lqg",
+                    "InputShaper", "ShaperState", "convolve", "input_shaper", "LinearMPC", "linear_mpc",
+                    "NonlinearMPC", "nonlinear_mpc"),
+    "simulation": ("Maneuver", "SimulationResult", "Metrics", "simulate", "metrics"),
+    "robustness": ("closed_loop", "stability_interval", "StabilityInterval", "TruthPlants", "evaluate_sample",
+                   "sweep_1d", "sweep_2d", "monte_carlo", "shaper_sweep", "SweepResult", "read_results",
+                   "Uniform", "LogNormal"),
+    "design": ("Design", "load_design"),
+    "report": ("run_design",),
+}.items():
+    for _name in _names:
+        _LAZY[_name] = _module
+del _module, _names, _name
+
 __all__ = [
-    "Arm", "DimensionlessGroups", "Link", "Payload", "TipBody", "dimensionless_groups",
-    "rad_per_s_to_wave_number", "time_scale", "wave_number_to_hz", "wave_number_to_rad_per_s",
-    "ModeShapes", "characteristic_function", "count_wave_numbers_below", "eq25",
-    "frequency_determinant", "frequency_matrix", "mode_shapes", "wave_numbers",
-    "InadmissibleTipBodyError", "InadmissibleTipBodyWarning", "NotCertifiedWarning",
-    "ParameterError", "SolverError",
-    "ArmDynamics", "CoupledModel", "LinkModel", "LumpingPolicy", "arm_dynamics", "coupled_model", "link_model",
-    "lumped_tip_bodies",
+    "InadmissibleTipBodyError", "InadmissibleTipBodyWarning", "NotCertifiedWarning", "ParameterError",
+    "SolverError", *_LAZY,
 ]
+
+
+def __getattr__(name: str):
+    module = _LAZY.get(name)
+    if module is None:
+        raise AttributeError(f"module 'flexctrl' has no attribute {name!r}")
+    value = getattr(importlib.import_module(f".{module}", __name__), name)
+    globals()[name] = value  # later lookups skip this function
+    return value
+
+
+def __dir__() -> list[str]:
+    return sorted(set(globals()) | set(__all__))
+
+
+if TYPE_CHECKING:  # static analysers and IDEs see the names eagerly
+    from .controllers import (ControllerStep, InputShaper, LinearController, LinearMPC, LQRDesign, NonlinearMPC,
+                              ShaperState, convolve, input_shaper, joint_pd, linear_mpc, lqg, lqr_design,
+                              nonlinear_mpc)
+    from .design import Design, load_design
+    from .modal import (ModeShapes, characteristic_function, count_wave_numbers_below, eq25, frequency_determinant,
+                        frequency_matrix, mode_shapes, wave_numbers)
+    from .models import (ArmDynamics, CoupledModel, LinkModel, LumpingPolicy, arm_dynamics, coupled_model, link_model,
+                         lumped_tip_bodies, static_equilibrium)
+    from .params import (Arm, DimensionlessGroups, Link, Payload, TipBody, dimensionless_groups,
+                         rad_per_s_to_wave_number, time_scale, wave_number_to_hz, wave_number_to_rad_per_s)
+    from .report import run_design
+    from .robustness import (LogNormal, StabilityInterval, SweepResult, TruthPlants, Uniform, closed_loop,
+                             evaluate_sample, monte_carlo, read_results, shaper_sweep, stability_interval, sweep_1d,
+                             sweep_2d)
+    from .simulation import Maneuver, Metrics, SimulationResult, metrics, simulate

@@ -53,7 +53,7 @@ def plot_response(result, *, title: str = "") -> Figure:
 
     Parameters
     ----------
-    result : flexctrl.simulate.SimulationResult
+    result : flexctrl.simulation.SimulationResult
     title : str
         Figure title.
     """

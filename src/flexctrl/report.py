@@ -34,7 +34,7 @@ from .params import dimensionless_groups, wave_number_to_hz
 from .robustness.closed_loop import closed_loop_modes
 from .robustness.interval import stability_interval
 from .robustness.truth import TruthPlants
-from .simulate import metrics, simulate
+from .simulation import metrics, simulate
 
 __all__ = ["run_design", "build_controller"]
 

@@ -41,7 +41,7 @@ State estimate
 The controller reads only its named ``sensors``; an extended Kalman filter on the same RK4 model
 (:func:`extended_kalman_filter`) estimates the state unless another ``estimator`` is given. With
 ``full_state=True`` the measurement vector *is* the plant state (``sensors`` are then the state
-names): for benchmarks with a hand-written loop only; :func:`flexctrl.simulate` cannot feed it.
+names): for benchmarks with a hand-written loop only; :func:`flexctrl.simulation.simulate` cannot feed it.
 
 Failures: every QP/NLP status is checked; on failure ``ControllerStep.status`` says so (never "ok")
 and the torque is the next move of the previous plan (while one is left) or else the LQR of the

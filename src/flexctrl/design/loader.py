@@ -20,7 +20,7 @@ import numpy as np
 from ..errors import ParameterError
 from ..models.lumping import LumpingPolicy
 from ..params import Arm, Link, Payload
-from ..simulate import Maneuver
+from ..simulation import Maneuver
 from .schema import SCHEMA, Field, Problem, Section, Table, validate
 
 __all__ = ["Design", "ControllerSpec", "RobustnessSpec", "DesignError", "load_design", "apply_overrides",

@@ -18,8 +18,8 @@ import scipy.optimize
 from scipy.linalg.lapack import dgeev as _dgeev
 
 from ..controllers.base import LinearController
-from ..simulate import metrics as run_metrics
-from ..simulate import simulate
+from ..simulation import metrics as run_metrics
+from ..simulation import simulate
 from .truth import TruthPlants
 
 __all__ = ["evaluate_sample", "loop_at_input", "loop_margins"]

@@ -59,7 +59,7 @@ from ..controllers.shaping import InputShaper
 from ..errors import ParameterError
 from ..modal.roots import wave_numbers
 from ..params import Arm, dimensionless_groups
-from ..simulate import Maneuver
+from ..simulation import Maneuver
 from .evaluate import _eigen_part, _other_parts
 from .interval import stability_interval
 from .results import ResultsFile, SweepResult, _dumps
@@ -625,7 +625,7 @@ def _run(*, kind, label, controller, arm, joints, stiffness, n_modes_truth, conf
     if chunk_size is not None:
         chunk_size = _check_count("chunk_size", chunk_size)
     if maneuver is not None and not isinstance(maneuver, Maneuver):
-        raise ParameterError(f"maneuver must be a flexctrl.simulate.Maneuver or None, got {type(maneuver).__name__}")
+        raise ParameterError(f"maneuver must be a flexctrl.simulation.Maneuver or None, got {type(maneuver).__name__}")
     if maneuver is not None and controller is None:
         raise ParameterError("a manoeuvre needs a controller")
     if t_final is not None and not (math.isfinite(float(t_final)) and float(t_final) > 0):
