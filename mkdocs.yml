@@ -108,6 +108,7 @@ nav:
           - flexctrl.controllers.mpc: api/flexctrl.controllers.mpc.md
           - flexctrl.controllers.nmpc: api/flexctrl.controllers.nmpc.md
           - flexctrl.controllers.qp: api/flexctrl.controllers.qp.md
+      - flexctrl.maneuver: api/flexctrl.maneuver.md
       - flexctrl.simulation: api/flexctrl.simulation.md
       - Robustness:
           - flexctrl.robustness: api/flexctrl.robustness.md

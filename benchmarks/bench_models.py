@@ -29,7 +29,6 @@ import casadi as ca
 import numpy as np
 from scipy.integrate import solve_ivp
 
-from flexctrl.models.arm import arm_dynamics
 from flexctrl.models.linearize import coupled_model
 from flexctrl.models.lumping import lumped_tip_bodies
 from flexctrl.modal import mode_shapes

@@ -17,8 +17,6 @@ import matplotlib
 
 matplotlib.use("Agg")
 
-import numpy as np  # noqa: E402
-
 import flexctrl  # noqa: E402
 from flexctrl.controllers import input_shaper, joint_pd, lqg, lqr_design  # noqa: E402
 from flexctrl.io import atomic_write, png_bytes  # noqa: E402

@@ -11,7 +11,6 @@ import importlib.util
 import json
 import math
 import sys
-import warnings
 from pathlib import Path
 
 import mpmath as mp

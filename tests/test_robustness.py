@@ -13,6 +13,7 @@ References are independent of the code under test where it matters:
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import math
 import os
@@ -202,6 +203,29 @@ def test_fast_truth_plant_equals_linearisation_and_c2d(arm, plants, stiffness):
     for _ in range(4):
         np.testing.assert_allclose(Cz @ Bz, Cd @ np.asarray(d.B), rtol=1e-9, atol=1e-12 * np.max(np.abs(Cd @ d.B)))
         Bz, d = Az @ Bz, control.ss(d.A, np.asarray(d.A) @ np.asarray(d.B), Cd, 0, DT)
+
+
+@pytest.mark.parametrize("stiffness", [{0: 150.0}, {1: 20.0}, {0: 1e4, 1: 5.0}])
+def test_fast_truth_plant_under_gravity_equals_the_full_rebuild(arm, stiffness):
+    """With gravity each sample re-solves the static sag (a softer joint sags more, and the gravity
+    stiffness changes with it); reference: coupled_model of the arm rebuilt at that stiffness."""
+    g_arm = dataclasses.replace(arm, gravity=9.81)
+    cfg = [-1.2, 0.5]  # hanging below the horizontal, not straight down: a real sag and holding torque
+    plants = TruthPlants(g_arm, cfg, n_modes=N_TRUTH)
+    ref = coupled_model(with_joint_stiffness(g_arm, stiffness), cfg, n_modes=N_TRUTH)
+    nominal = coupled_model(g_arm, cfg, n_modes=N_TRUTH)
+    n = g_arm.n_links
+    assert np.max(np.abs(ref.x0[n:ref.M.shape[0]] - nominal.x0[n:nominal.M.shape[0]])) > 1e-9  # the sag moved
+    A, B, C = plants.matrices(stiffness)
+    for X, Y in ((A, ref.ss.A), (B, ref.ss.B), (C, ref.ss.C)):
+        assert np.max(np.abs(X - Y)) <= 1e-9 * np.max(np.abs(Y))
+    M, D, K, _, _ = plants.second_order(stiffness)
+    np.testing.assert_allclose(K, ref.K, rtol=0, atol=1e-9 * np.max(np.abs(ref.K)))
+    np.testing.assert_allclose(M, ref.M, rtol=0, atol=1e-12 * np.max(np.abs(ref.M)))
+    Ad, Bd, _ = plants.discrete(stiffness, DT)
+    d = control.c2d(ref.ss, DT, method="zoh")
+    assert np.max(np.abs(Ad - d.A)) <= 1e-9 * np.max(np.abs(d.A))
+    assert np.max(np.abs(Bd - d.B)) <= 1e-9 * np.max(np.abs(d.B))
 
 
 # ------------------------------------------------------------------------------------------

@@ -14,9 +14,9 @@ The names most users need are available here, e.g. ``flexctrl.wave_numbers``,
 
 from __future__ import annotations
 
-import importlib
 from typing import TYPE_CHECKING
 
+from ._lazy import attach
 from .errors import (
     InadmissibleTipBodyError,
     InadmissibleTipBodyWarning,
@@ -27,9 +27,7 @@ from .errors import (
 
 __version__ = "0.1.0"
 
-#: public name -> the module that defines it (relative to the package)
-_LAZY: dict[str, str] = {}
-for _module, _names in {
+__getattr__, __dir__, _lazy_names = attach(__name__, {
     "params": ("Arm", "DimensionlessGroups", "Link", "Payload", "TipBody", "dimensionless_groups",
                "rad_per_s_to_wave_number", "time_scale", "wave_number_to_hz", "wave_number_to_rad_per_s"),
     "modal": ("ModeShapes", "characteristic_function", "count_wave_numbers_below", "eq25",
@@ -45,29 +43,11 @@ for _module, _names in {
                    "Uniform", "LogNormal"),
     "design": ("Design", "load_design"),
     "report": ("run_design",),
-}.items():
-    for _name in _names:
-        _LAZY[_name] = _module
-del _module, _names, _name
-
+})
 __all__ = [
     "InadmissibleTipBodyError", "InadmissibleTipBodyWarning", "NotCertifiedWarning", "ParameterError",
-    "SolverError", *_LAZY,
+    "SolverError", *_lazy_names,
 ]
-
-
-def __getattr__(name: str):
-    module = _LAZY.get(name)
-    if module is None:
-        raise AttributeError(f"module 'flexctrl' has no attribute {name!r}")
-    value = getattr(importlib.import_module(f".{module}", __name__), name)
-    globals()[name] = value  # later lookups skip this function
-    return value
-
-
-def __dir__() -> list[str]:
-    return sorted(set(globals()) | set(__all__))
-
 
 if TYPE_CHECKING:  # static analysers and IDEs see the names eagerly
     from .controllers import (ControllerStep, InputShaper, LinearController, LinearMPC, LQRDesign, NonlinearMPC,

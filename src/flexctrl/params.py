@@ -17,7 +17,7 @@ raises :class:`flexctrl.errors.ParameterError` (a ``ValueError``) naming the fie
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Sequence
 
 import numpy as np

@@ -14,7 +14,7 @@ designed on a 2-mode model runs unchanged on a 6-mode truth plant with another j
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Callable
 
 import casadi as ca
@@ -22,40 +22,11 @@ import control
 import numpy as np
 
 from .errors import ParameterError
+from .maneuver import Maneuver
 from .models.arm import ArmDynamics
 from .models.linearize import CoupledModel, static_equilibrium
 
 __all__ = ["Maneuver", "SimulationResult", "Metrics", "simulate", "metrics"]
-
-
-@dataclass(frozen=True, kw_only=True)
-class Maneuver:
-    """A rest-to-rest joint move: start -> goal [rad] over ``duration`` [s], smooth (quintic).
-
-    The quintic s(t) = 10 tau^3 - 15 tau^4 + 6 tau^5 (tau = t / duration) starts and ends with zero
-    velocity and acceleration; ``duration = 0`` is a step (start at t <= 0, goal after).
-    """
-
-    start: tuple[float, ...]
-    goal: tuple[float, ...]
-    duration: float
-
-    def __post_init__(self) -> None:
-        s, g = np.ravel(self.start).astype(float), np.ravel(self.goal).astype(float)
-        if s.shape != g.shape or s.size == 0 or not (np.all(np.isfinite(s)) and np.all(np.isfinite(g))):
-            raise ParameterError(f"Maneuver.start and .goal must be finite and of one size, got {self.start!r}, {self.goal!r}")
-        if not (math.isfinite(self.duration) and self.duration >= 0):
-            raise ParameterError(f"Maneuver.duration must be >= 0 seconds, got {self.duration!r}")
-        object.__setattr__(self, "start", tuple(s))
-        object.__setattr__(self, "goal", tuple(g))
-
-    def __call__(self, t: float) -> np.ndarray:
-        """Reference joint angles [rad] at time t [s]."""
-        s, g = np.array(self.start), np.array(self.goal)
-        if self.duration == 0.0:
-            return g.copy() if t > 0 else s.copy()
-        tau = min(max(t / self.duration, 0.0), 1.0)
-        return s + (g - s) * (10 * tau**3 - 15 * tau**4 + 6 * tau**5)
 
 
 @dataclass(frozen=True, kw_only=True, eq=False)

@@ -20,8 +20,8 @@ import numpy as np
 from ..errors import ParameterError
 from ..models.lumping import LumpingPolicy
 from ..params import Arm, Link, Payload
-from ..simulation import Maneuver
-from .schema import SCHEMA, Field, Problem, Section, Table, validate
+from ..maneuver import Maneuver
+from .schema import SCHEMA, Problem, Section, Table, validate
 
 __all__ = ["Design", "ControllerSpec", "RobustnessSpec", "DesignError", "load_design", "apply_overrides",
            "resolved"]

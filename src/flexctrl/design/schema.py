@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import difflib
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Any
 
 __all__ = ["Field", "Section", "Table", "SCHEMA", "SCHEMA_VERSION", "Problem", "validate", "schema_reference"]

@@ -17,7 +17,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..controllers.base import LinearController, sensor_rows
+from ..controllers.base import LinearController
 from ..errors import ParameterError
 from .truth import TruthPlants
 

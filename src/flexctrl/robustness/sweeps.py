@@ -59,7 +59,7 @@ from ..controllers.shaping import InputShaper
 from ..errors import ParameterError
 from ..modal.roots import wave_numbers
 from ..params import Arm, dimensionless_groups
-from ..simulation import Maneuver
+from ..maneuver import Maneuver
 from .evaluate import _eigen_part, _other_parts
 from .interval import stability_interval
 from .results import ResultsFile, SweepResult, _dumps
