@@ -17,12 +17,19 @@ per link (sensors theta1, theta2, joint_deflection1, joint_deflection2): one row
    worker-CPU-second: a per-CPU efficiency of ~1 with a low share means the speed-up is limited by
    other jobs on the machine, not by the sweep (the load average is printed too).
 
+4. With gravity (the arm at theta = (-1.2, 0.5) rad, g = 9.81 m/s^2, LQG designed there): one
+   ``evaluate_sample`` on one core, where each sample re-solves the static sag at the new
+   stiffness (Newton on dV/ddelta), against the full rebuild it replaces (``coupled_model`` of the
+   arm with the new stiffness, ``control.c2d``, eigenvalues), and the largest difference of their
+   closed-loop spectral radii.
+
 Target: >= 500 samples/s per core; near-linear scaling with workers.
 Prints a table, then one line of JSON with the figures.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import os
 import time
@@ -53,8 +60,8 @@ def make_arm():
     return flexctrl.Arm(links=[l1, l2], payload=flexctrl.Payload(mass=0.2, inertia=1e-4, offset=0.02))
 
 
-def make_lqg(arm):
-    design = coupled_model(arm, [0.0, 0.0], n_modes=2)
+def make_lqg(arm, configuration=(0.0, 0.0)):
+    design = coupled_model(arm, configuration, n_modes=2)
     d = lqr_design(design, {"theta1": 400.0, "theta2": 400.0, "tip_deflection1": 1e3, "tip_deflection2": 1e3},
                    1.0, dt=DT)
     return lqg(d, sensors=["theta1", "theta2", "joint_deflection1", "joint_deflection2"])
@@ -139,6 +146,24 @@ def main() -> None:
         err_lin = max(np.max(np.abs(X - np.asarray(Y))) / np.max(np.abs(np.asarray(Y)))
                       for X, Y in ((A, lin.ss.A), (B, lin.ss.B), (C, lin.ss.C)))
 
+        # ---- with gravity: the sag is re-solved per sample; reference: the full rebuild
+        g_arm = dataclasses.replace(arm, gravity=9.81)
+        g_cfg = [-1.2, 0.5]
+        g_ctrl = make_lqg(g_arm, g_cfg)
+        g_plants = TruthPlants(g_arm, g_cfg, n_modes=N_TRUTH)
+        t_grav = cpu_us(lambda k: evaluate_sample(g_ctrl, g_plants, {0: sig[k % 997]}, margins=False))
+
+        def rebuild(k):
+            m = coupled_model(flexctrl.robustness.with_joint_stiffness(g_arm, {0: sig[k % 997]}), g_cfg,
+                              n_modes=N_TRUTH)
+            d = control.c2d(m.ss, DT, method="zoh")
+            return float(np.max(np.abs(np.linalg.eigvals(
+                closed_loop_matrix(g_ctrl, np.asarray(d.A), np.asarray(d.B), np.asarray(m.ss.C)[rows])))))
+
+        t_grav_ref = cpu_us(rebuild, n=10, reps=3)
+        grav_err = max(abs(evaluate_sample(g_ctrl, g_plants, {0: sig[k]}, margins=False)["spectral_radius"]
+                           - rebuild(k)) for k in range(0, 997, 97))
+
     # ---- serial sweep (one core) ----------------------------------------------------------------
     kw = dict(joint=0, stiffness_range=(20.0, 2000.0), n_modes_truth=N_TRUTH, margins=False, interval=False,
               quiet=True)
@@ -189,6 +214,8 @@ def main() -> None:
     print(f"  {'process_pool(2), wall':26s} {N_PARALLEL:8d} {rate_par:10.1f}   speed-up {speedup:.2f}x")
     print(f"  {'per worker CPU second':26s} {N_PARALLEL:8d} {rate_par_per_worker_cpu:10.1f}   (workers got "
           f"{100 * cpu_share:.0f} % of 2 cores; per-CPU efficiency vs serial {efficiency:.2f})")
+    print(f"with gravity, one core: evaluate_sample {t_grav:.0f} us ({1e6 / t_grav:.0f} samples/s); full rebuild it "
+          f"replaces {t_grav_ref:.0f} us ({t_grav_ref / t_grav:.0f}x); max |spectral radius difference| {grav_err:.1e}")
     print(f"load average (1, 5, 15 min): {load[0]:.2f} {load[1]:.2f} {load[2]:.2f} on {os.cpu_count()} cores")
     print(json.dumps({
         "benchmark": "robustness_eigen_sweep",
@@ -203,6 +230,9 @@ def main() -> None:
         "target_samples_per_s_per_core": 500,
         "stage_us": {k: round(v, 1) for k, v in stages.items()},
         "reference_stage_us": {k: round(v, 1) for k, v in ref.items()},
+        "gravity_sample_us": round(t_grav, 1), "gravity_full_rebuild_us": round(t_grav_ref, 1),
+        "gravity_speedup_vs_rebuild": round(t_grav_ref / t_grav, 1),
+        "gravity_max_spectral_radius_diff": float(grav_err),
         "zoh_max_rel_error_vs_c2d": float(err_zoh), "linearisation_max_rel_error": float(err_lin),
         "load_average": [round(v, 2) for v in load], "cpu_count": os.cpu_count(),
     }))

@@ -29,7 +29,7 @@ from ..params import Arm
 from .arm import ArmDynamics, arm_dynamics
 from .lumping import LumpingPolicy
 
-__all__ = ["CoupledModel", "coupled_model", "static_equilibrium"]
+__all__ = ["CoupledModel", "coupled_model", "static_equilibrium", "newton_deflection"]
 
 
 @dataclass(frozen=True, eq=False)
@@ -155,28 +155,42 @@ def static_equilibrium(dynamics: ArmDynamics, configuration, *, tol: float = 1e-
     cfg = _check_configuration(configuration, n)
     sym, p = dynamics.symbolic, dynamics.parameters
     q = np.concatenate([cfg, np.zeros(dynamics.n_q - n)])
-    reach = sum(link.length for link in dynamics.arm.links)
     if dynamics.arm.gravity > 0.0:
-        for it in range(max_iter):
-            g = np.asarray(sym.potential_gradient(q, p)).ravel()[n:]
-            H = np.asarray(sym.potential_hessian(q, p))[n:, n:]
-            try:
-                step = np.linalg.solve(H, g)
-            except np.linalg.LinAlgError:
-                raise SolverError(
-                    f"static equilibrium at configuration={cfg.tolist()}: singular stiffness "
-                    "d2V/ddelta2 (the links buckle under gravity); check EI, joint_stiffness, gravity"
-                ) from None
-            q[n:] -= step
-            if np.max(np.abs(step)) <= tol * max(np.max(np.abs(q[n:])), 1e-3 * reach):
-                break
-        else:
-            raise SolverError(
-                f"static equilibrium at configuration={cfg.tolist()}: Newton's method did not converge "
-                f"in {max_iter} iterations (last step {np.max(np.abs(step)):.3e} m)"
-            )
+
+        def gradient_and_hessian(q):
+            return (np.asarray(sym.potential_gradient(q, p)).ravel()[n:],
+                    np.asarray(sym.potential_hessian(q, p))[n:, n:])
+
+        newton_deflection(gradient_and_hessian, q, n, reach=sum(link.length for link in dynamics.arm.links),
+                          tol=tol, max_iter=max_iter)
     u0 = np.asarray(sym.potential_gradient(q, p)).ravel()[:n]
     return q[n:].copy(), u0
+
+
+def newton_deflection(gradient_and_hessian, q: np.ndarray, n: int, *, reach: float, tol: float = 1e-13,
+                      max_iter: int = 50) -> np.ndarray:
+    """Newton's method on dV/ddelta (q) = 0 over the modal block q[n:] of ``q`` (updated in place).
+
+    ``gradient_and_hessian(q)`` returns (dV/ddelta, d2V/ddelta2) at q; convergence and errors as in
+    :func:`static_equilibrium` (``reach``: the arm's length [m]). Shared by it and by the robustness
+    truth plants, which evaluate V's derivatives through their own compiled functions.
+    """
+    for _ in range(max_iter):
+        g, H = gradient_and_hessian(q)
+        try:
+            step = np.linalg.solve(H, g)
+        except np.linalg.LinAlgError:
+            raise SolverError(
+                f"static equilibrium at configuration={q[:n].tolist()}: singular stiffness "
+                "d2V/ddelta2 (the links buckle under gravity); check EI, joint_stiffness, gravity"
+            ) from None
+        q[n:] -= step
+        if np.max(np.abs(step)) <= tol * max(np.max(np.abs(q[n:])), 1e-3 * reach):
+            return q
+    raise SolverError(
+        f"static equilibrium at configuration={q[:n].tolist()}: Newton's method did not converge "
+        f"in {max_iter} iterations (last step {np.max(np.abs(step)):.3e} m)"
+    )
 
 
 def coupled_model(arm: Arm, configuration, *, n_modes,

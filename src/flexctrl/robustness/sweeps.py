@@ -522,9 +522,6 @@ def _check_controller(controller, *, allow_none=False):
 def _check_arm(arm):
     if not isinstance(arm, Arm):
         raise ParameterError(f"arm must be a flexctrl.Arm, got {type(arm).__name__}")
-    if arm.gravity != 0.0:
-        warnings.warn("sweeps of an arm with gravity rebuild the full coupled model at every sample (~10x slower); "
-                      "the fast truth-plant path needs gravity = 0", UserWarning, stacklevel=3)
 
 
 def _check_joint(arm, joint, name="joint"):

@@ -6,12 +6,14 @@ joint i's stiffness sigma_i changes only link i's mode problem (its K = sigma_i 
 tip bodies do not depend on stiffness), so :class:`TruthPlants` recomputes that link's modes and
 re-evaluates the cached parameter-generic CasADi model: no symbolic rebuild per sample.
 
-Fast path (no gravity; the robustness sweeps' hot loop). The operating point is then deflection-
-free and the linearisation is exactly the second-order model M q'' + D q' + K q = B tau
-(:mod:`flexctrl.models.linearize`), so a sample needs only: the new link's wave numbers and modal
-integrals (:func:`flexctrl.modal.shapes.modal_integrals`, compiled), M(q0), K and C(x0) from one
-CasADi Function of the parameter vector (evaluated into numpy buffers), and
-A = [[0, I], [-M^-1 K, -M^-1 D]], B = [0; M^-1 B_u]. The zero-order hold is the exponential of the
+Fast path (the robustness sweeps' hot loop). The linearisation at a static equilibrium is exactly
+the second-order model M q'' + D q' + K q = B tau (:mod:`flexctrl.models.linearize`), so a sample
+needs only: the new link's wave numbers and modal integrals (:func:`flexctrl.modal.shapes.modal_integrals`,
+compiled); without gravity the deflection-free operating point, with gravity the new static
+deflection (Newton on dV/ddelta from the nominal one: a softer joint sags more, and K holds the
+gravity stiffness there); M(q0), K and C(x0) from one CasADi Function of (parameters, q0) evaluated
+into numpy buffers; and A = [[0, I], [-M^-1 K, -M^-1 D]], B = [0; M^-1 B_u]. The zero-order hold is
+the exponential of the
 (2 n_q + n_u) block matrix [[A, B], [0, 0]] dt (``scipy.linalg.expm``) written in mass-normalised
 coordinates eta = L^T q (M = L L^T) with the velocities scaled by the fastest modal frequency: the
 block then has norm ~omega_max dt instead of ~1e3 omega_max^2 dt (in q, hub inertias [kg m^2] and
@@ -26,14 +28,13 @@ import dataclasses
 import math
 
 import casadi as ca
-import control
 import numpy as np
 import scipy.linalg
 
 from ..errors import ParameterError
 from ..models.arm import arm_dynamics, global_parameters, link_parameters
 from ..modal.shapes import modal_integrals
-from ..models.linearize import CoupledModel, coupled_model
+from ..models.linearize import CoupledModel, coupled_model, newton_deflection
 from ..params import Arm, dimensionless_groups
 
 __all__ = ["TruthPlants", "with_joint_stiffness", "zoh"]
@@ -111,34 +112,59 @@ class TruthPlants:
         self._sym = dyn.symbolic
         self._tips = dyn.tip_bodies
         self._values = [link_parameters(l, t, m)[2] for l, t, m in zip(arm.links, self._tips, self.n_modes)]
-        self._fast = arm.gravity == 0.0  # without gravity the operating point is deflection-free
         self._x0 = np.asarray(self.nominal.x0)
         self._u0 = np.asarray(self.nominal.u0)
         self.output_names = tuple(self.nominal.ss.output_labels)
         self.n_q = self.nominal.dynamics.n_q
-        if self._fast:
-            self._init_fast()
+        self._init_fast()
 
-    # ---------------------------------------------------------------- fast path (no gravity)
+    # ---------------------------------------------------------------- fast path
     def _init_fast(self):
         sym, lay = self._sym, self._sym.layout
+        n, nq = self.arm.n_links, self.n_q
         self._p0 = lay.pack(self._values, global_parameters(self.arm))
         self._groups = [dimensionless_groups(l, t) for l, t in zip(self.arm.links, self._tips)]
+        self._gravity = self.arm.gravity != 0.0
         p = ca.SX.sym("p", lay.size)
-        q0 = ca.DM(self._x0[: self.n_q])
-        x0 = ca.DM(self._x0)
-        x = ca.SX.sym("x", self._x0.size)
-        C = ca.substitute(ca.jacobian(sym.outputs(x, p), x), x, x0)
-        outs = [ca.densify(v) for v in (sym.mass_matrix(q0, p), sym.potential_hessian(q0, p), C)]
-        self._fast_fn = ca.Function("truth_fast", [p], ca.cse(outs), ["p"], ["M", "K", "C"])
+        q = ca.SX.sym("q", nq)
+        # without gravity q0 is the same for every sample: a constant folds into the graph (15 us less)
+        q_op = q if self._gravity else ca.DM(self._x0[:nq])
+        x = ca.SX.sym("x", 2 * nq)
+        C = ca.substitute(ca.jacobian(sym.outputs(x, p), x), x, ca.vertcat(q_op, ca.SX.zeros(nq)))
+        K = sym.potential_hessian(q_op, p)
+        outs = [ca.densify(v) for v in (sym.mass_matrix(q_op, p), K, C)]
+        self._fast_fn = ca.Function("truth_fast", [p, q], ca.cse(outs), ["p", "q"], ["M", "K", "C"])
+        if self._gravity:  # dV/ddelta and its Jacobian for the static deflection of each sample
+            grad = sym.potential_gradient(q, p)[n:]
+            self._eq_fn = ca.Function("truth_equilibrium", [p, q], [ca.densify(grad), ca.densify(K[n:, n:])],
+                                      ["p", "q"], ["g", "H"])
+            self._reach = sum(link.length for link in self.arm.links)
         self._ny = C.shape[0]
-        n = self.arm.n_links
-        self._Bu = np.zeros((self.n_q, n))
+        self._Bu = np.zeros((nq, n))
         self._Bu[:n] = np.eye(n)
         self._link_offset = [int(v) for v in np.cumsum([n] + list(self.n_modes))[:-1]]
-        self._d0 = np.zeros(self.n_q)
+        self._d0 = np.zeros(nq)
         for j, (link, off, m) in enumerate(zip(self.arm.links, self._link_offset, self.n_modes)):
             self._d0[off:off + m] = 2.0 * link.damping_ratio * self._values[j]["omega"] * link.mass
+
+    def _operating_point(self, p: np.ndarray) -> np.ndarray:
+        """q0 of the truth plant with parameters p: the nominal one, re-equilibrated under gravity."""
+        q = self._x0[:self.n_q].copy()
+        if not self._gravity:
+            return q
+        n, m = self.arm.n_links, self.n_q - self.arm.n_links
+        g, H = np.empty(m), np.empty((m, m))
+        buf, run = self._eq_fn.buffer()
+        buf.set_arg(0, memoryview(p))
+        buf.set_arg(1, memoryview(q))
+        buf.set_res(0, memoryview(g))
+        buf.set_res(1, memoryview(H))  # symmetric: CasADi's column-major order does not matter
+
+        def gradient_and_hessian(_q):  # q is bound to the buffer and updated in place by Newton
+            run()
+            return g, H
+
+        return newton_deflection(gradient_and_hessian, q, n, reach=self._reach)
 
     def _parameters(self, stiffness: dict):
         """Parameter vector and per-link modal frequencies [rad/s] with the new joint stiffnesses."""
@@ -163,15 +189,17 @@ class TruthPlants:
         return p, omegas
 
     def _raw(self, stiffness: dict):
-        """M, diagonal of D, K, C (fast path)."""
+        """M, diagonal of D, K, C at the operating point."""
         _validate(self.arm, stiffness)
         p, omegas = self._parameters(stiffness)
         # evaluate through a CasADi buffer straight into numpy memory (10x cheaper than a call
         # returning DMs); CasADi writes column-major, so fill transposed C-order arrays
         nq, nx = self.n_q, 2 * self.n_q
         Mt, Kt, Ct = np.empty((nq, nq)), np.empty((nq, nq)), np.empty((nx, self._ny))
+        q0 = self._operating_point(p)
         buf, run = self._fast_fn.buffer()
         buf.set_arg(0, memoryview(p))
+        buf.set_arg(1, memoryview(q0))
         buf.set_res(0, memoryview(Mt))
         buf.set_res(1, memoryview(Kt))
         buf.set_res(2, memoryview(Ct))
@@ -185,14 +213,10 @@ class TruthPlants:
         return M, d, K, Ct.T
 
     def second_order(self, stiffness: dict):
-        """(M, D, K, B_u, C) of the truth plant at the deflection-free operating point.
+        """(M, D, K, B_u, C) of the truth plant at its operating point (static equilibrium).
 
         ``M q'' + D q' + K q = B_u tau``, ``y - y0 = C [q; q']`` (see :class:`CoupledModel`).
         """
-        if not self._fast:
-            m = coupled_model(with_joint_stiffness(self.arm, stiffness), self.configuration, n_modes=self.n_modes,
-                              lumping=self.lumping)
-            return m.M, m.D, m.K, m.B, np.asarray(m.ss.C)
         M, d, K, C = self._raw(stiffness)
         return M, np.diag(d), K, self._Bu.copy(), np.ascontiguousarray(C)
 
@@ -206,10 +230,6 @@ class TruthPlants:
 
     def matrices(self, stiffness: dict):
         """Continuous (A, B, C) of the truth plant with joint stiffnesses ``{index: sigma}``."""
-        if not self._fast:
-            arm = with_joint_stiffness(self.arm, stiffness)
-            m = coupled_model(arm, self.configuration, n_modes=self.n_modes, lumping=self.lumping)
-            return np.asarray(m.ss.A), np.asarray(m.ss.B), np.asarray(m.ss.C)
         MK, MD, MB, C = self._first_order_blocks(stiffness)
         nq = self.n_q
         A = np.zeros((2 * nq, 2 * nq))
@@ -227,16 +247,12 @@ class TruthPlants:
 
     def discrete(self, stiffness: dict, dt: float):
         """ZOH-discretised (Ad, Bd, C) at period dt [s] (equal to ``control.c2d`` to ~1e-12)."""
-        if not self._fast:
-            A, B, C = self.matrices(stiffness)
-            sys = control.c2d(control.ss(A, B, C, np.zeros((C.shape[0], B.shape[1]))), dt, method="zoh")
-            return np.asarray(sys.A), np.asarray(sys.B), C
         F, Tl, Tr, C = self._zoh_normalised(stiffness, dt)
         n = Tl.shape[0]
         return Tl @ F[:n, :n] @ Tr, Tl @ F[:n, n:], np.ascontiguousarray(C)
 
     def _zoh_normalised(self, stiffness: dict, dt: float):
-        """exp([[A_z, B_z], [0, 0]] dt) in coordinates z = T^-1 x, T, T^-1 and C (fast path).
+        """exp([[A_z, B_z], [0, 0]] dt) in coordinates z = T^-1 x, T, T^-1 and C.
 
         z = [eta; eta' / c] with eta = L^T q (M = L L^T): the stiffness Ks = L^-1 K L^-T is
         symmetric with norm omega_max^2 and the velocities are scaled by c ~ omega_max, so the
@@ -270,8 +286,6 @@ class TruthPlants:
         A state similarity leaves closed-loop eigenvalues and every transfer function unchanged,
         which is all the eigen-analysis and margins need; it skips the transformation back to x.
         """
-        if not self._fast:
-            return self.discrete(stiffness, dt)
         F, Tl, _, C = self._zoh_normalised(stiffness, dt)
         n = Tl.shape[0]
         return F[:n, :n], F[:n, n:], C @ Tl
