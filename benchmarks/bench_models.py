@@ -23,7 +23,9 @@ import json
 import math
 import os
 import statistics
+import sys
 import time
+from pathlib import Path
 
 import casadi as ca
 import numpy as np
@@ -32,7 +34,10 @@ from scipy.integrate import solve_ivp
 from flexctrl.models.linearize import coupled_model
 from flexctrl.models.lumping import lumped_tip_bodies
 from flexctrl.modal import mode_shapes
-from flexctrl.params import Arm, Link, Payload, dimensionless_groups
+from flexctrl.params import Arm, dimensionless_groups
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
+from arms import two_link_arm  # noqa: E402 - the arm the tests verify is the arm measured here
 
 N_MODES = 3
 CONFIG = (0.3, -0.5)
@@ -42,16 +47,7 @@ G = 9.81
 
 def make_arm(scale: float = 1.0, gravity: float = G) -> Arm:
     """The two-link test arm; ``scale`` multiplies EI and the joint stiffnesses."""
-    return Arm(
-        links=(
-            Link(length=0.5, flexural_rigidity=10.0 * scale, linear_density=1.0,
-                 joint_stiffness=200.0 * scale, hub_inertia=0.01),
-            Link(length=0.4, flexural_rigidity=5.0 * scale, linear_density=0.8,
-                 joint_stiffness=100.0 * scale, hub_inertia=0.005, hub_mass=0.5),
-        ),
-        payload=Payload(mass=0.2, inertia=1e-4, offset=0.02),
-        gravity=gravity,
-    )
+    return two_link_arm(gravity=gravity, scale=scale)
 
 
 def median_time(fn, repeats: int = 7) -> float:

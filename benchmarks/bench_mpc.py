@@ -32,6 +32,7 @@ import os
 import sys
 import statistics
 import time
+from pathlib import Path
 import warnings
 
 import casadi as ca
@@ -44,8 +45,11 @@ from flexctrl.controllers.qp import LeastDistanceQP, QPSolver
 from flexctrl.controllers.nmpc import nonlinear_mpc
 from flexctrl.models.arm import arm_dynamics
 from flexctrl.models.linearize import coupled_model
-from flexctrl.params import Arm, Link, Payload
+from flexctrl.params import Arm
 from flexctrl.simulation import Maneuver
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
+from arms import two_link_arm  # noqa: E402 - the arm the tests verify is the arm measured here
 
 DT, N, LIMIT, R = 0.01, 50, 2.0, 1e-2
 Q_OUT = {"theta1": 1e4, "theta2": 1e4, "theta1_dot": 1.0, "theta2_dot": 1.0,
@@ -56,15 +60,7 @@ PC_MAXITER = 100  # SLSQP iterations for python-control (~1 s each here: finite-
 
 
 def make_arm() -> Arm:
-    return Arm(
-        links=(
-            Link(length=0.5, flexural_rigidity=10.0, linear_density=1.0, joint_stiffness=200.0,
-                 hub_inertia=0.01, damping_ratio=0.01),
-            Link(length=0.4, flexural_rigidity=5.0, linear_density=0.8, joint_stiffness=100.0,
-                 hub_inertia=0.005, hub_mass=0.5, damping_ratio=0.01),
-        ),
-        payload=Payload(mass=0.2, inertia=1e-4, offset=0.02),
-    )
+    return two_link_arm(damping_ratio=0.01)
 
 
 def ms(v) -> float:

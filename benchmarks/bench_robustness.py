@@ -32,7 +32,9 @@ from __future__ import annotations
 import dataclasses
 import json
 import os
+import sys
 import time
+from pathlib import Path
 
 import control
 import numpy as np
@@ -46,6 +48,9 @@ from flexctrl.robustness import TruthPlants, blas_threads, evaluate_sample, proc
 from flexctrl.robustness.closed_loop import closed_loop_matrix
 from flexctrl.robustness.evaluate import _eigvals, _loop_matrix
 
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
+from arms import two_link_arm  # noqa: E402 - the arm the tests verify is the arm measured here
+
 DT = 0.002
 N_TRUTH = 6
 N_SERIAL = 2000
@@ -53,11 +58,7 @@ N_PARALLEL = 4000
 
 
 def make_arm():
-    l1 = flexctrl.Link(length=0.5, flexural_rigidity=10.0, linear_density=1.0, joint_stiffness=200.0,
-                       hub_inertia=0.01, damping_ratio=0.01)
-    l2 = flexctrl.Link(length=0.4, flexural_rigidity=5.0, linear_density=0.8, joint_stiffness=100.0,
-                       hub_inertia=0.005, hub_mass=0.5, damping_ratio=0.01)
-    return flexctrl.Arm(links=[l1, l2], payload=flexctrl.Payload(mass=0.2, inertia=1e-4, offset=0.02))
+    return two_link_arm(damping_ratio=0.01)
 
 
 def make_lqg(arm, configuration=(0.0, 0.0)):

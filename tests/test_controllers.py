@@ -6,7 +6,6 @@ import control
 import numpy as np
 import pytest
 
-import flexctrl
 from flexctrl.controllers.lqr import lqg, lqr_design
 from flexctrl.controllers.pd import joint_pd
 from flexctrl.controllers.shaping import input_shaper
@@ -14,17 +13,14 @@ from flexctrl.models.arm import arm_dynamics
 from flexctrl.models.linearize import coupled_model
 from flexctrl.robustness.closed_loop import closed_loop, closed_loop_modes
 from flexctrl.simulation import Maneuver, metrics, simulate
+from arms import two_link_arm
 
 DT = 0.002
 
 
 @pytest.fixture(scope="module")
 def arm():
-    l1 = flexctrl.Link(length=0.5, flexural_rigidity=10.0, linear_density=1.0, joint_stiffness=200.0,
-                       hub_inertia=0.01, damping_ratio=0.01)
-    l2 = flexctrl.Link(length=0.4, flexural_rigidity=5.0, linear_density=0.8, joint_stiffness=100.0,
-                       hub_inertia=0.005, hub_mass=0.5, damping_ratio=0.01)
-    return flexctrl.Arm(links=[l1, l2], payload=flexctrl.Payload(mass=0.2, inertia=1e-4, offset=0.02))
+    return two_link_arm(damping_ratio=0.01)
 
 
 @pytest.fixture(scope="module")

@@ -29,11 +29,12 @@ from hypothesis import strategies as st
 from flexctrl.errors import ParameterError
 from flexctrl.models.arm import arm_dynamics, arm_symbolic
 from flexctrl.models.linearize import coupled_model
-from flexctrl.params import Arm, Link, Payload
+from flexctrl.params import Arm, Link
 
 _spec = importlib.util.spec_from_file_location(
     "_fem_reference", Path(__file__).parent / "reference" / "fem.py"
 )
+from arms import two_link_arm
 fem = importlib.util.module_from_spec(_spec)
 sys.modules[_spec.name] = fem  # needed by dataclasses during exec
 _spec.loader.exec_module(fem)
@@ -41,21 +42,16 @@ _spec.loader.exec_module(fem)
 G = 9.81
 
 
-def links(scale: float = 1.0, damping: float = 0.0) -> tuple[Link, Link]:
-    """The two-link test arm; ``scale`` multiplies EI and the joint stiffness (rigid limit)."""
-    return (
-        Link(length=0.5, flexural_rigidity=10.0 * scale, linear_density=1.0,
-             joint_stiffness=200.0 * scale, hub_inertia=0.01, damping_ratio=damping),
-        Link(length=0.4, flexural_rigidity=5.0 * scale, linear_density=0.8,
-             joint_stiffness=100.0 * scale, hub_inertia=0.005, hub_mass=0.5, damping_ratio=damping),
-    )
-
-
-PAYLOAD = Payload(mass=0.2, inertia=1e-4, offset=0.02)
-
-
 def two_link(gravity: float = 0.0, scale: float = 1.0, damping: float = 0.0) -> Arm:
-    return Arm(links=links(scale, damping), payload=PAYLOAD, gravity=gravity)
+    return two_link_arm(damping_ratio=damping, gravity=gravity, scale=scale)
+
+
+def links(scale: float = 1.0, damping: float = 0.0) -> tuple[Link, Link]:
+    """The test arm's links; ``scale`` multiplies EI and the joint stiffness (rigid limit)."""
+    return two_link(scale=scale, damping=damping).links
+
+
+PAYLOAD = two_link().payload
 
 
 @pytest.fixture(scope="module")

@@ -13,6 +13,7 @@ import pytest
 import flexctrl
 from flexctrl.models.link import link_model
 from flexctrl.models.lumping import LumpingPolicy, lumped_tip_bodies
+from arms import two_link_arm
 
 _spec = importlib.util.spec_from_file_location("_fem_link", Path(__file__).parent / "reference" / "fem.py")
 fem = importlib.util.module_from_spec(_spec)
@@ -80,11 +81,7 @@ def test_state_space_names_and_structure():
 
 
 def test_lumping_of_a_two_link_arm():
-    l1 = flexctrl.Link(length=0.5, flexural_rigidity=10.0, linear_density=1.0, joint_stiffness=200.0,
-                       hub_inertia=0.01)
-    l2 = flexctrl.Link(length=0.4, flexural_rigidity=5.0, linear_density=0.8, joint_stiffness=100.0,
-                       hub_inertia=0.005, hub_mass=0.5)
-    arm = flexctrl.Arm(links=[l1, l2], payload=flexctrl.Payload(mass=0.2, inertia=1e-4, offset=0.02))
+    arm = two_link_arm()
     t1, t2 = lumped_tip_bodies(arm)
     m2 = 0.8 * 0.4
     assert t1.mass == pytest.approx(0.5 + m2 + 0.2)

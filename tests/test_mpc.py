@@ -27,8 +27,9 @@ from flexctrl.controllers.qp import LeastDistanceQP, QPSolver
 from flexctrl.errors import ParameterError
 from flexctrl.models.arm import arm_dynamics
 from flexctrl.models.linearize import coupled_model
-from flexctrl.params import Arm, Link, Payload
+from flexctrl.params import Arm
 from flexctrl.simulation import Maneuver, metrics, simulate
+from arms import two_link_arm
 
 DT = 0.01
 N = 50
@@ -39,21 +40,9 @@ R = 1e-2
 MOVE = Maneuver(start=(0.0, 0.0), goal=(0.5, -0.3), duration=0.3)
 
 
-def two_link_arm() -> Arm:
-    return Arm(
-        links=(
-            Link(length=0.5, flexural_rigidity=10.0, linear_density=1.0, joint_stiffness=200.0,
-                 hub_inertia=0.01, damping_ratio=0.01),
-            Link(length=0.4, flexural_rigidity=5.0, linear_density=0.8, joint_stiffness=100.0,
-                 hub_inertia=0.005, hub_mass=0.5, damping_ratio=0.01),
-        ),
-        payload=Payload(mass=0.2, inertia=1e-4, offset=0.02),
-    )
-
-
 @pytest.fixture(scope="module")
 def arm():
-    return two_link_arm()
+    return two_link_arm(damping_ratio=0.01)
 
 
 @pytest.fixture(scope="module")

@@ -5,20 +5,16 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-import flexctrl
 from flexctrl import plotting
 from flexctrl.controllers.pd import joint_pd
 from flexctrl.models.arm import arm_dynamics
 from flexctrl.simulation import Maneuver, simulate
+from arms import two_link_arm
 
 
 @pytest.fixture(scope="module")
 def run():
-    l1 = flexctrl.Link(length=0.5, flexural_rigidity=10.0, linear_density=1.0, joint_stiffness=200.0,
-                       hub_inertia=0.01)
-    l2 = flexctrl.Link(length=0.4, flexural_rigidity=5.0, linear_density=0.8, joint_stiffness=100.0,
-                       hub_inertia=0.005, hub_mass=0.5)
-    arm = flexctrl.Arm(links=[l1, l2], payload=flexctrl.Payload(mass=0.2, inertia=1e-4, offset=0.02))
+    arm = two_link_arm()
     dyn = arm_dynamics(arm, n_modes=2)
     ctl = joint_pd([8.0, 1.0], [2.5, 0.1], dt=0.002, n_joints=2)
     man = Maneuver(start=(0.0, 0.0), goal=(0.6, -0.4), duration=0.5)

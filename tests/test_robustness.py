@@ -53,17 +53,14 @@ from flexctrl.robustness import (
 )
 from flexctrl.robustness import plots
 from flexctrl.robustness.sweeps import _picklable_controller, _Progress
+from arms import two_link_arm
 
 DT = 0.002
 N_TRUTH = 3
 
 
 def make_arm():
-    l1 = flexctrl.Link(length=0.5, flexural_rigidity=10.0, linear_density=1.0, joint_stiffness=200.0,
-                       hub_inertia=0.01, damping_ratio=0.01)
-    l2 = flexctrl.Link(length=0.4, flexural_rigidity=5.0, linear_density=0.8, joint_stiffness=100.0,
-                       hub_inertia=0.005, hub_mass=0.5, damping_ratio=0.01)
-    return flexctrl.Arm(links=[l1, l2], payload=flexctrl.Payload(mass=0.2, inertia=1e-4, offset=0.02))
+    return two_link_arm(damping_ratio=0.01)
 
 
 def make_lqi(arm):

@@ -145,3 +145,36 @@ def sensor_rows(ss: control.StateSpace, sensors) -> np.ndarray:
             raise ParameterError(f"sensor {s!r} is not an output of the model; choose from {names}")
         rows.append(names.index(s))
     return np.array(rows, dtype=int)
+
+
+def check_measurement(y, sensors) -> np.ndarray:
+    """``y`` as a float vector of one value per named sensor (ParameterError naming them if not)."""
+    y = np.asarray(y, float).ravel()
+    if y.shape != (len(sensors),):
+        raise ParameterError(f"measurement must hold {len(sensors)} values ordered as {list(sensors)}, "
+                             f"got shape {y.shape}")
+    return y
+
+
+def check_reference(r, names, *, unit: str = "") -> np.ndarray:
+    """``r`` as a finite float vector, one value per tracked output ``names`` (a scalar is broadcast)."""
+    r = np.asarray(r, float).ravel()
+    n = len(names)
+    if r.size == 1 and n > 1:
+        r = np.full(n, float(r[0]))
+    if r.shape != (n,) or not np.all(np.isfinite(r)):
+        raise ParameterError(f"reference must be {n} finite values{f' [{unit}]' if unit else ''} for {list(names)}, "
+                             f"got {r!r}")
+    return r
+
+
+def project_onto_actuator_limits(u, u_prev, *, torque_limit, torque_rate_limit, dt: float) -> np.ndarray:
+    """``u`` [N m] projected onto the actuator set: the rate box |u - u_prev| <= rate dt, then the
+    torque box |u| <= torque_limit, which wins where the two conflict (it is the physical one).
+    Either limit may be None."""
+    if torque_rate_limit is not None:
+        d = torque_rate_limit * dt
+        u = np.clip(u, u_prev - d, u_prev + d)
+    if torque_limit is not None:
+        u = np.clip(u, -torque_limit, torque_limit)
+    return u

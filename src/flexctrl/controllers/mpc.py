@@ -92,7 +92,7 @@ import scipy.linalg
 
 from ..errors import ParameterError, SolverError
 from ..models.linearize import CoupledModel
-from .base import ControllerStep, sensor_rows
+from .base import ControllerStep, check_measurement, check_reference, project_onto_actuator_limits, sensor_rows
 from .lqr import _check_model, _weight_matrix
 from .qp import _DEFAULT_SOLVER, QP_SOLVERS, qp_solver
 
@@ -724,13 +724,8 @@ class LinearMPC:
                            iterations=it, solver=used, z=z, lam_x=lam_x, lam_a=lam_a)
 
     def _project(self, u, u_prev):
-        """Onto the actuator set: rate box, then the torque box (which wins where they conflict)."""
-        if self.torque_rate_limit is not None:
-            rate = self.torque_rate_limit * self.dt
-            u = np.clip(u, u_prev - rate, u_prev + rate)
-        if self.torque_limit is not None:
-            u = np.clip(u, -self.torque_limit, self.torque_limit)
-        return u
+        return project_onto_actuator_limits(u, u_prev, torque_limit=self.torque_limit,
+                                            torque_rate_limit=self.torque_rate_limit, dt=self.dt)
 
     def _fallback_move(self, e0, us, u_prev, state, reason) -> MPCSolution:
         if self.fallback == "shifted" and state.plan is not None and state.plan_age + 1 < state.plan.shape[0]:
@@ -742,21 +737,10 @@ class LinearMPC:
 
     # -- input checks -------------------------------------------------------------------------
     def _measurement(self, y):
-        y = np.asarray(y, float).ravel()
-        if y.shape != (len(self.sensors),):
-            raise ParameterError(f"measurement must hold {len(self.sensors)} values ordered as {list(self.sensors)}, "
-                                 f"got shape {y.shape}")
-        return y
+        return check_measurement(y, self.sensors)
 
     def _reference(self, r):
-        r = np.asarray(r, float).ravel()
-        n = len(self.tracking)
-        if r.size == 1 and n > 1:
-            r = np.full(n, float(r[0]))
-        if r.shape != (n,) or not np.all(np.isfinite(r)):
-            raise ParameterError(f"reference must be {n} finite values for {list(self.tracking)}, got {r!r}")
-        return r
-
+        return check_reference(r, self.tracking)
 
 def _default_sensors(n: int) -> tuple[str, ...]:
     """Hub encoders and joint strain gauges. No hub tachometers on purpose: feeding the hub rate back

@@ -64,7 +64,7 @@ import numpy as np
 from ..errors import ParameterError, SolverError
 from ..models.arm import ArmDynamics
 from ..models.linearize import static_equilibrium
-from .base import ControllerStep
+from .base import ControllerStep, check_measurement, check_reference, project_onto_actuator_limits
 from .lqr import _weight_matrix
 from .mpc import _check_dt, _check_horizon, _default_sensors, _positive_vector
 from .qp import QP_SOLVERS, QPSolver
@@ -592,13 +592,8 @@ class NonlinearMPC:
         return u, new, "ok"
 
     def _project(self, u, u_prev):
-        """Onto the actuator set: the rate box, then the torque box (which wins where they conflict)."""
-        if self.torque_rate_limit is not None:
-            d = self.torque_rate_limit * self.dt
-            u = np.clip(u, u_prev - d, u_prev + d)
-        if self.torque_limit is not None:
-            u = np.clip(u, -self.torque_limit, self.torque_limit)
-        return u
+        return project_onto_actuator_limits(u, u_prev, torque_limit=self.torque_limit,
+                                            torque_rate_limit=self.torque_rate_limit, dt=self.dt)
 
     def _fallback(self, x_hat, xs, us, state: NMPCState, reason):
         if state.U is not None and state.plan_age + 1 < self.horizon:
@@ -696,19 +691,10 @@ class NonlinearMPC:
 
     # -- checks -----------------------------------------------------------------------------------
     def _measurement(self, y):
-        y = np.asarray(y, float).ravel()
-        if y.shape != (len(self.sensors),):
-            raise ParameterError(f"measurement must hold {len(self.sensors)} values ordered as {list(self.sensors)}, "
-                                 f"got shape {y.shape}")
-        return y
+        return check_measurement(y, self.sensors)
 
     def _reference(self, r):
-        r = np.asarray(r, float).ravel()
-        if r.size == 1 and self.n_joints > 1:
-            r = np.full(self.n_joints, float(r[0]))
-        if r.shape != (self.n_joints,) or not np.all(np.isfinite(r)):
-            raise ParameterError(f"reference must be {self.n_joints} finite joint angles [rad], got {r!r}")
-        return r
+        return check_reference(r, [f"theta{i + 1}" for i in range(self.n_joints)], unit="rad")
 
 
 def _build_ipopt(dynamics, *, N, dt, substeps, Q, R, P, torque_limit, rate, options):
