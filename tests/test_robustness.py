@@ -514,6 +514,27 @@ def test_shaper_residual_vibration_follows_the_frequency_equation(arm):
     assert fig.axes
 
 
+
+def test_link_mode_identity_survives_a_crossing_of_two_links_modes(arm):
+    """A softer joint 2 pulls link 2's first mode below link 1's: the shaper designed for link 1's first
+    mode must keep following link 1's (which does not depend on joint 2), not the lowest mode."""
+    tips = flexctrl.lumped_tip_bodies(arm)
+
+    def omega(j, sigma):  # first constrained mode of link j at joint stiffness sigma (frequency equation)
+        link = arm.links[j]
+        g = flexctrl.dimensionless_groups(link, tips[j])
+        a = flexctrl.wave_numbers(sigma * link.length / link.flexural_rigidity, g.Lambda, g.Gamma, g.mu, n_modes=1)
+        return float(a[0]) ** 2 / link.time_scale
+
+    w1 = omega(0, arm.links[0].joint_stiffness)
+    lo, hi = 1.0, 150.0
+    assert omega(1, lo) < w1 < omega(1, arm.links[1].joint_stiffness)  # the modes do cross inside the range
+    zv = input_shaper("zv", omega=w1, zeta=arm.links[0].damping_ratio)
+    r = shaper_sweep({"zv": zv}, arm, joint=1, stiffness_range=(lo, hi), n_points=12, n_modes_truth=N_TRUTH,
+                     shaper_modes="link", quiet=True)
+    np.testing.assert_allclose(r.column("shaper_zv_omega1"), w1, rtol=1e-12)
+    assert np.max(r.column("shaper_zv")) < 1e-9
+
 def test_closed_loop_shaper_columns_in_a_sweep(arm, pd, plants):
     from flexctrl.robustness import closed_loop_modes
 

@@ -385,7 +385,10 @@ def _true_modes(spec: _Spec, plants: TruthPlants, stiffness: dict, z=None, stabl
     if spec.shaper_modes == "plant":
         A = plants.matrices(stiffness)[0]
         return _modes_from_poles(np.linalg.eigvals(A))
-    # "link": constrained modes of every link through the frequency equation
+    # "link": constrained modes of every link through the frequency equation, link by link and in
+    # ascending order within a link. Not sorted across links: one link's roots are simple and never
+    # cross as K varies, so (link, rank) is an exact mode identity, whereas modes of different
+    # links do cross (a softer joint pulls its link's first mode below the next link's)
     wn, zeta = [], []
     for j, (link, tip, m) in enumerate(zip(spec.arm.links, plants._tips, plants.n_modes)):
         sigma = stiffness.get(j, link.joint_stiffness)
@@ -393,9 +396,7 @@ def _true_modes(spec: _Spec, plants: TruthPlants, stiffness: dict, z=None, stabl
         alpha = wave_numbers(sigma * link.length / link.flexural_rigidity, g.Lambda, g.Gamma, g.mu, n_modes=m)
         wn.append(np.asarray(alpha) ** 2 / link.time_scale)
         zeta.append(np.full(m, link.damping_ratio))
-    wn, zeta = np.concatenate(wn), np.concatenate(zeta)
-    order = np.argsort(wn, kind="stable")
-    return wn[order], zeta[order]
+    return np.concatenate(wn), np.concatenate(zeta)
 
 
 _SHAPERS: dict = {}
@@ -579,7 +580,7 @@ def _shaper_specs(shapers, source, controller, plants: TruthPlants, base_spec: _
         if not stable:
             raise ParameterError("the closed loop is unstable at the nominal stiffness: it has no closed-loop modes "
                                  "to track; use shaper_modes='plant' or redesign the controller")
-    wn, _ = _true_modes(base_spec, plants, {}, z, stable)
+    wn, _ = _true_modes(base_spec, plants, {}, z, stable)  # the index into this list is the mode identity
     out = []
     for name, sh in shapers.items():
         if not isinstance(name, str) or not name.isidentifier():
@@ -769,8 +770,11 @@ _COMMON_DOC = """
         tracking error (``t_final`` [s], ``torque_limit`` [N m] as in ``evaluate_sample``).
     shapers : dict of {str: InputShaper}, optional
         Residual vibration V of each shaper at the true modes of every sample: each design mode is
-        matched (nearest in log frequency) to a mode of the nominal model, and that mode (by its
-        rank in ascending frequency) is followed across samples. Columns ``shaper_<name>`` (worst
+        matched (nearest in log frequency) to a mode of the nominal model, and that mode is followed
+        across samples: exactly by (link, rank) for ``shaper_modes="link"``; by its rank in
+        ascending frequency among the oscillatory modes otherwise (samples are independent, so a
+        crossing of two coupled modes, or a mode turning overdamped below it, changes which mode
+        that rank names). Columns ``shaper_<name>`` (worst
         V over its modes), ``shaper_<name>_V<k>``, ``shaper_<name>_omega<k>`` [rad/s].
     shaper_modes : {"closed_loop", "plant", "link"}
         Which true modes: the closed loop's (s = ln z / dt; NaN when unstable), the truth plant's
