@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import shutil
+
 import control
 import numpy as np
 import pytest
@@ -130,6 +132,23 @@ def test_shaped_reference_leaves_less_vibration(design, truth):
     assert m["shaped"].residual_vibration < 0.5 * m["plain"].residual_vibration
     assert max(m["shaped"].overshoot) < 0.5 * max(m["plain"].overshoot)
 
+
+
+@pytest.mark.skipif(shutil.which("gcc") is None and shutil.which("cc") is None, reason="needs a C compiler")
+def test_nonlinear_plant_rk4_compiled_interpreted_and_cvodes_agree(truth):
+    """The RK4 plant step, compiled to C or interpreted, is the same arithmetic; both track CVODES."""
+    c = _pd()
+    man = Maneuver(start=(0.0, 0.0), goal=(0.4, -0.3), duration=0.2)
+    kw = dict(t_final=0.3, reference=man)
+    interp = simulate(c, truth, compile=False, **kw)
+    comp = simulate(c, truth, compile=True, **kw)
+    ref = simulate(c, truth, integrator="cvodes", **kw)
+    np.testing.assert_allclose(comp.x, interp.x, rtol=0, atol=1e-12 * np.abs(interp.x).max())
+    np.testing.assert_allclose(comp.y, interp.y, rtol=0, atol=1e-12 * np.abs(interp.y).max())
+    nq = truth.n_q
+    assert np.max(np.abs(comp.x[:, :nq] - ref.x[:, :nq])) < 1e-6
+    with pytest.raises(ValueError, match="compile"):
+        simulate(c, truth, compile="yes", **kw)
 
 def test_torque_limit_is_applied_and_counted(design):
     c = _pd()

@@ -21,9 +21,10 @@ import casadi as ca
 import control
 import numpy as np
 
+from ._casadi import BufferedFunction
 from .errors import ParameterError
 from .maneuver import Maneuver
-from .models.arm import ArmDynamics
+from .models.arm import ArmDynamics, resolve_compile
 from .models.linearize import CoupledModel, static_equilibrium
 
 __all__ = ["Maneuver", "SimulationResult", "Metrics", "simulate", "metrics"]
@@ -92,21 +93,43 @@ class _LinearPlant:
         return self.Ad @ x + self.Bd @ (u - self.u0)
 
 
+#: RK4 substeps from which compiling the right-hand side (~0.5 s, once per structure and process)
+#: pays for itself: the compiled step saves ~40 us per substep on the two-link, three-mode arm
+_COMPILE_PAYS_OFF = 10_000
+
+
+def _compile_pays(compile, plant: ArmDynamics, n_substeps: int) -> bool:
+    if compile != "auto":
+        return resolve_compile(compile)
+    if "compiled_forward_dynamics" in vars(plant.symbolic):  # already compiled in this process
+        return True
+    return n_substeps >= _COMPILE_PAYS_OFF and resolve_compile("auto")
+
+
 class _NonlinearPlant:
-    def __init__(self, plant: ArmDynamics, dt: float, integrator: str):
+    def __init__(self, plant: ArmDynamics, dt: float, integrator: str, compile, n_steps: int):
         self.dyn = plant
-        x = ca.SX.sym("x", plant.n_x)
-        u = ca.SX.sym("u", plant.n_links)
-        f = plant.forward_dynamics
+        # Classic RK4 with substeps h <= 0.25 / omega_max (fastest constrained mode): well inside
+        # RK4's stability interval and accurate to ~1e-6 per period of that mode.
+        w_max = max(float(np.max(w)) for w in plant.modal_frequencies)
+        n_sub = max(1, int(math.ceil(dt * w_max / 0.25)))
+        self.compiled = integrator == "rk4" and _compile_pays(compile, plant, n_steps * n_sub)
+        if self.compiled:
+            # the structure's right-hand side compiled to C once per process, called from an MX
+            # graph with this arm's parameters (faster than CasADi's interpreter on the SX step)
+            x, u = ca.MX.sym("x", plant.n_x), ca.MX.sym("u", plant.n_links)
+            fc, p = plant.symbolic.compiled_forward_dynamics, ca.DM(plant.parameters)
+
+            def f(xv, uv):
+                return fc(xv, uv, p)
+        else:
+            x, u = ca.SX.sym("x", plant.n_x), ca.SX.sym("u", plant.n_links)
+            f = plant.forward_dynamics
         if integrator == "cvodes":
             ode = {"x": x, "p": u, "ode": f(x, u)}
             F = ca.integrator("plant", "cvodes", ode, 0.0, dt, {"abstol": 1e-10, "reltol": 1e-9})
             self.step = lambda xk, uk: F(x0=xk, p=uk)["xf"]
         else:
-            # Classic RK4 with substeps h <= 0.25 / omega_max (fastest constrained mode): well inside
-            # RK4's stability interval and accurate to ~1e-6 per period of that mode.
-            w_max = max(float(np.max(w)) for w in plant.modal_frequencies)
-            n_sub = max(1, int(math.ceil(dt * w_max / 0.25)))
             h = dt / n_sub
             xk = x
             for _ in range(n_sub):
@@ -115,24 +138,26 @@ class _NonlinearPlant:
                 k3 = f(xk + h / 2 * k2, u)
                 k4 = f(xk + h * k3, u)
                 xk = xk + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
-            self.step = ca.Function("plant_step", [x, u], [xk])
+            self.step = BufferedFunction(ca.Function("plant_step", [x, u], [ca.densify(xk)]))
             self.n_sub = n_sub
         self.names = tuple(plant.output_names)
         self.n = plant.n_links
+        self._outputs = BufferedFunction(plant.outputs)
 
     def initial(self, theta):
         delta, _ = static_equilibrium(self.dyn, np.asarray(theta, float))
         return np.concatenate([theta, delta, np.zeros(self.dyn.n_q)])
 
     def output(self, x):
-        return np.asarray(self.dyn.outputs(x)).ravel()
+        return self._outputs(x)
 
     def advance(self, x, u):
         return np.asarray(self.step(x, u)).ravel()
 
 
 def simulate(controller, plant, *, t_final: float, reference: Callable[[float], np.ndarray],
-             x0=None, shaper=None, torque_limit=None, integrator: str = "rk4") -> SimulationResult:
+             x0=None, shaper=None, torque_limit=None, integrator: str = "rk4",
+             compile="auto") -> SimulationResult:
     """Run ``controller`` on ``plant`` for ``t_final`` seconds.
 
     Parameters
@@ -155,6 +180,13 @@ def simulate(controller, plant, *, t_final: float, reference: Callable[[float], 
     integrator : {"rk4", "cvodes"}
         Nonlinear plant only: fixed-step RK4 with substeps h <= 0.25 / omega_max (fast), or
         CVODES with rtol 1e-9 (slow, for reference runs).
+    compile : bool or "auto"
+        Nonlinear plant with RK4 only: evaluate the right-hand side compiled to C
+        (:attr:`~flexctrl.models.arm.ArmSymbolic.compiled_forward_dynamics`, built once per arm
+        structure and process, ~0.5 s) instead of CasADi's interpreter (~3x faster per step).
+        "auto": compiled if this process has compiled the structure already, or if a C compiler
+        is on PATH and the run has at least 10,000 RK4 substeps (where compiling pays for itself).
+        Same arithmetic, so results agree to rounding.
 
     Returns
     -------
@@ -163,12 +195,13 @@ def simulate(controller, plant, *, t_final: float, reference: Callable[[float], 
     if not (math.isfinite(t_final) and t_final > 0):
         raise ParameterError(f"t_final must be a positive duration in seconds, got {t_final!r}")
     dt = float(controller.dt)
+    resolve_compile(compile)  # validated whatever the plant
     if isinstance(plant, CoupledModel):
         P = _LinearPlant(plant, dt)
     elif isinstance(plant, ArmDynamics):
         if integrator not in ("rk4", "cvodes"):
             raise ParameterError(f"integrator must be 'rk4' or 'cvodes', got {integrator!r}")
-        P = _NonlinearPlant(plant, dt, integrator)
+        P = _NonlinearPlant(plant, dt, integrator, compile, int(round(t_final / dt)))
     else:
         raise ParameterError(f"plant must be a CoupledModel or ArmDynamics, got {type(plant).__name__}")
     if P.n != controller.n_joints:

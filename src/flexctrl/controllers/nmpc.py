@@ -62,7 +62,7 @@ import control
 import numpy as np
 
 from ..errors import ParameterError, SolverError
-from ..models.arm import ArmDynamics
+from ..models.arm import ArmDynamics, resolve_compile
 from ..models.linearize import static_equilibrium
 from .base import ControllerStep, check_measurement, check_reference, project_onto_actuator_limits
 from .lqr import _weight_matrix
@@ -181,14 +181,6 @@ def _sx_rk4(dynamics: ArmDynamics, dt: float, substeps: int) -> ca.Function:
         k4 = sym.forward_dynamics(xk + h * k3, u, p)
         xk = xk + (h / 6.0) * (k1 + 2 * k2 + 2 * k3 + k4)
     return ca.Function("rk4", [x, u], [xk], ["x", "u"], ["xf"])
-
-
-def _resolve_compile(compile) -> bool:
-    if compile == "auto":
-        return (shutil.which("gcc") or shutil.which("cc")) is not None
-    if not isinstance(compile, bool):
-        raise ParameterError(f"compile must be True, False or 'auto', got {compile!r}")
-    return compile
 
 
 def _check_substeps(substeps) -> int:
@@ -345,7 +337,7 @@ def extended_kalman_filter(dynamics: ArmDynamics, *, dt: float, sensors=None, su
     P0 = cov("initial_covariance", initial_covariance, n_x)
     if not (np.isfinite(state_noise) and state_noise >= 0):
         raise ParameterError(f"state_noise must be >= 0, got {state_noise!r}")
-    stage = _stage_function(dynamics.n_modes, _resolve_compile(compile))
+    stage = _stage_function(dynamics.n_modes, resolve_compile(compile))
     rk4 = _RK4(stage, dynamics.parameters, 1, n_x, n, dt, substeps)
     x = ca.SX.sym("x", n_x)
     y = dynamics.symbolic.outputs(x, ca.DM(dynamics.parameters))[rows]
@@ -822,7 +814,7 @@ def nonlinear_mpc(dynamics: ArmDynamics, *, dt: float, horizon: int, Q, R, torqu
         solver = "daqp"
     if solver not in QP_SOLVERS:
         raise ParameterError(f"solver must be 'auto' or one of {sorted(QP_SOLVERS)}, got {solver!r}")
-    compiled = _resolve_compile(compile)
+    compiled = resolve_compile(compile)
 
     # linearisation at the design configuration: dict weights, P and the fallback LQR
     delta0, u0 = static_equilibrium(dynamics, cfg)

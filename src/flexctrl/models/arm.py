@@ -211,6 +211,14 @@ class ArmSymbolic:
         return out
 
 
+def resolve_compile(compile) -> bool:
+    """``compile`` option (True, False or "auto": compile when a C compiler is on PATH) as a bool."""
+    if compile == "auto":
+        return (shutil.which("gcc") or shutil.which("cc")) is not None
+    if not isinstance(compile, bool):
+        raise ParameterError(f"compile must be True, False or 'auto', got {compile!r}")
+    return compile
+
 def _dot(a, b):
     return ca.dot(a, b)
 
