@@ -294,6 +294,23 @@ def test_linear_mpc_settles_the_nonlinear_three_mode_arm(model, truth, mpc_limit
     assert m.residual_vibration < 0.02
 
 
+
+def test_unconstrained_controller_is_the_mpc_while_no_limit_is_active(model, mpc_limited):
+    """The linear form of the unconstrained law gives the MPC's own torques, sample by sample."""
+    small = Maneuver(start=(0.0, 0.0), goal=(0.02, -0.01), duration=0.5)   # far inside |tau| <= 2 N m
+    lin = mpc_limited.unconstrained_controller()
+    a = simulate(mpc_limited, model, t_final=1.0, reference=small)
+    b = simulate(lin, model, t_final=1.0, reference=small)
+    assert np.max(np.abs(a.u)) < 0.5 * LIMIT and all(s == "ok" for s in a.status)
+    np.testing.assert_allclose(b.u, a.u, rtol=0, atol=1e-9 * np.max(np.abs(a.u)))
+    # and it is a LinearController the robustness tools accept: its closed loop on the design model
+    # has the MPC's poles (LQR on the first move, Kalman filter): stable
+    from flexctrl.robustness import closed_loop
+    assert np.max(np.abs(closed_loop(lin, model).poles())) < 1.0
+    bent = coupled_model(model.dynamics.arm, (0.3, 0.9), n_modes=2)   # (0, 0) is singular for the end effector
+    with pytest.raises(ParameterError, match="joint angles"):
+        linear_mpc(bent, dt=DT, horizon=N, Q=Q_OUT, R=R, tracking="end_effector").unconstrained_controller()
+
 def test_gravity_holding_torque_and_absolute_limits(arm):
     """Under gravity the torques are absolute: at rest on target the MPC holds u0; limits apply to u0 + v."""
     g_arm = Arm(links=arm.links, payload=arm.payload, gravity=9.81)

@@ -272,6 +272,8 @@ def run_design(design: Design, out: Path, *, quiet: bool = True, log=print) -> d
                 ctl = build_controller(spec, design_model, n, design.torque_limit)
                 if spec.type in ("pd", "lqg", "lqi"):
                     controllers[spec.name] = ctl  # the linear loops the robustness study analyses
+                elif spec.type == "mpc":  # its small-signal loop: the law while no limit is active
+                    controllers[f"{spec.name} (unconstrained)"] = ctl.unconstrained_controller()
                 shaper = None
                 linear = spec.type in ("pd", "lqg", "lqi")
                 if spec.options.get("shaper", "none") != "none" and not linear:
@@ -336,6 +338,11 @@ def run_design(design: Design, out: Path, *, quiet: bool = True, log=print) -> d
                            "per link, new roots and modes at every stiffness). Stable interval (ends to 1e-6 "
                            "relative; 'none' = no end inside the searched 1e-3..1e3 x nominal):", "",
                            _table(["controller", "lower [N m/rad]", "nominal", "upper [N m/rad]"], rob_rows), ""]
+                    if any(spec.type == "mpc" for spec in design.controllers):
+                        md += ["An MPC enters as its control law while no limit is active (\"unconstrained\": "
+                               "Kalman filter and first-move gain, `LinearMPC.unconstrained_controller`), i.e. its "
+                               "small-signal robustness; with a limit active the loop is nonlinear and only the "
+                               "simulations above speak for it.", ""]
                 summary["robustness"] = dict(joint=rb.joint + 1, nominal=s0, intervals=rob_summary,
                                              studies=_robustness_studies(design, controllers, out, files, md, say))
 

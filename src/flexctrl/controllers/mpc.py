@@ -92,7 +92,8 @@ import scipy.linalg
 
 from ..errors import ParameterError, SolverError
 from ..models.linearize import CoupledModel
-from .base import ControllerStep, check_measurement, check_reference, project_onto_actuator_limits, sensor_rows
+from .base import (ControllerStep, LinearController, check_measurement, check_reference, project_onto_actuator_limits,
+                   sensor_rows)
 from .lqr import _check_model, _weight_matrix
 from .qp import _DEFAULT_SOLVER, QP_SOLVERS, qp_solver
 
@@ -615,6 +616,54 @@ class LinearMPC:
         new = MPCState(x_hat=x_pri, u_prev=sol.u, plan=plan, plan_age=age, z=z, lam_x=lx, lam_a=la,
                        slack=sol.slack)
         return ControllerStep(u=sol.u, state=new, status=sol.status)
+
+    def unconstrained_controller(self) -> LinearController:
+        """This MPC's control law while no constraint is active, as an exact :class:`LinearController`.
+
+        With no constraint active the QP's minimiser is V* = -K_full e_0 (module docstring), so a
+        step is linear: the Kalman correction x_post = x_pri + M (y - y0 - C x_pri), the move
+        u = u0 + u_s - K_1 (x_post - x_s) (K_1 the first rows of K_full; the ``control.dlqr``
+        gain when P is the Riccati solution), the prediction x_pri+ = A x_post + B (u - u0). With
+        the controller state x_c = x_pri and e = [y - y0; r - r0]:
+
+            Cc = -K_1 (I - M C),   Dc = [-K_1 M, N_u + K_1 N_x],
+            Ac = A (I - M C) + B Cc,   Bc = [A M, 0] + B Dc.
+
+        It makes the linear robustness tools (:func:`flexctrl.stability_interval`, sweeps,
+        margins) apply to the MPC's small-signal behaviour; the torque, rate and output limits are
+        not part of it (a saturated MPC is a different, nonlinear loop: simulate it).
+
+        Returns
+        -------
+        LinearController
+            Named ``"<name> (unconstrained)"``, same period, sensors and reference (joint angles).
+
+        Raises
+        ------
+        ParameterError
+            If the MPC tracks outputs other than the joint angles (the linear-controller form takes
+            a joint-angle reference).
+        """
+        theta = tuple(f"theta{i + 1}" for i in range(self.n_joints))
+        if tuple(self.tracking) != theta:
+            raise ParameterError(f"unconstrained_controller needs an MPC tracking the joint angles {list(theta)}, "
+                                 f"this one tracks {list(self.tracking)}; build it with the default tracking")
+        kf, n_x = self._kf, self.Ad.shape[0]
+        K1 = self._qp.Kfull[:self.n_joints]
+        IMC = np.eye(n_x) - kf.M @ kf.C
+        Cc = -K1 @ IMC
+        Dc = np.hstack([-K1 @ kf.M, self.Nu + K1 @ self.Nx])
+        Ac = self.Ad @ IMC + self.Bd @ Cc
+        Bc = np.hstack([self.Ad @ kf.M, np.zeros((n_x, self.n_joints))]) + self.Bd @ Dc
+        pinv = kf.pinv
+
+        def xc0(yd, rd):  # as start(): the state that best explains the first measurement
+            return pinv @ np.asarray(yd, float)
+
+        return LinearController(name=f"{self.name} (unconstrained)", dt=self.dt, sensors=self.sensors,
+                                n_joints=self.n_joints, Ac=Ac, Bc=Bc, Cc=Cc, Dc=Dc, y0=np.asarray(kf.y0),
+                                r0=np.asarray(self.r0, float), u0=np.asarray(self.u0, float), xc0=xc0,
+                                info=dict(K=K1.tolist(), M=kf.M.tolist(), source="linear MPC, no constraint active"))
 
     # -- the optimisation problem -----------------------------------------------------------
     def steady_state(self, r) -> tuple[np.ndarray, np.ndarray]:
