@@ -19,6 +19,8 @@ import casadi as ca
 import control
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from flexctrl.controllers.lqr import lqr_design
 from flexctrl.controllers.mpc import QP_SOLVERS, LinearMPC, MPCState, linear_mpc
@@ -158,6 +160,42 @@ def test_least_distance_form_is_the_same_qp(model):
     Az = cond.Acon @ z
     assert np.all(Az >= cond.qp.lba - slack) and np.all(Az <= cond.qp.uba + slack)
 
+
+
+@settings(max_examples=40, deadline=None)
+@given(seed=st.integers(0, 2**32 - 1), n_dense=st.integers(1, 12), n_slack=st.integers(0, 3),
+       m=st.integers(0, 8))
+def test_least_distance_form_solves_random_qps(seed, n_dense, n_slack, m):
+    """Random strictly convex QPs with boxes and rows, feasible by construction around a known point.
+
+    Reference: the KKT conditions in the original variables, which fix the unique minimiser
+    (stationarity H z + g + lam_x + A' lam_a = 0, feasibility, multiplier signs and complementarity:
+    CasADi's convention, lam > 0 at an upper bound, < 0 at a lower one); and DAQP on the QP as it is.
+    """
+    rng = np.random.default_rng(seed)
+    n = n_dense + n_slack
+    F = rng.standard_normal((n_dense, n_dense))
+    H = np.zeros((n, n))
+    H[:n_dense, :n_dense] = F @ F.T + 0.1 * np.eye(n_dense)
+    H[n_dense:, n_dense:] = np.diag(rng.uniform(0.5, 2.0, n_slack))
+    A = rng.standard_normal((m, n))
+    z_feas = rng.uniform(-1, 1, n)
+    g = 3.0 * rng.standard_normal(n)  # pushes the unconstrained optimum out of the box
+    lbx, ubx = z_feas - rng.uniform(0.05, 1.0, n), z_feas + rng.uniform(0.05, 1.0, n)
+    lba, uba = A @ z_feas - rng.uniform(0.05, 1.0, m), A @ z_feas + rng.uniform(0.05, 1.0, m)
+    ldp = LeastDistanceQP(f"ldp_{seed}_{n}_{m}", "daqp", H, A, n_dense)
+    plain = QPSolver(f"plain_{seed}_{n}_{m}", "daqp", H, A)
+    for q in (ldp, plain):
+        q.g[:], q.lbx[:], q.ubx[:], q.lba[:], q.uba[:] = g, lbx, ubx, lba, uba
+        assert q.solve()[0]
+    z, lx, la = ldp.x, ldp.lam_x, ldp.lam_a
+    tol = 1e-9 * max(1.0, np.abs(g).max(), np.abs(z).max())
+    assert np.max(np.abs(H @ z + g + lx + A.T @ la)) <= tol
+    Az = A @ z
+    assert np.all(z >= lbx - tol) and np.all(z <= ubx + tol) and np.all(Az >= lba - tol) and np.all(Az <= uba + tol)
+    for lam, v, lo, hi in ((lx, z, lbx, ubx), (la, Az, lba, uba)):
+        assert np.all((lam <= tol) | (np.abs(v - hi) <= tol)) and np.all((lam >= -tol) | (np.abs(v - lo) <= tol))
+    np.testing.assert_allclose(z, plain.x, atol=1e-9 * max(1.0, np.abs(z).max()))
 
 def test_least_distance_form_rejects_a_coupled_slack_hessian():
     H = np.eye(3)
