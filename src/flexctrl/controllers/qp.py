@@ -21,6 +21,9 @@ __all__ = ["QP_SOLVERS", "QPSolver", "LeastDistanceQP", "qp_solver"]
 #: benchmark problem (``benchmarks/bench_mpc.py`` measures it). ``"auto"`` picks ``"daqp"``.
 QP_SOLVERS: dict[str, dict] = {
     "daqp": {"daqp": {"primal_tol": 1e-9, "dual_tol": 1e-12}},
+    # qpOASES on a QP with bounds and no rows (CasADi 3.8, its bound-only path) can return the
+    # unconstrained minimiser as "success" (seen on a one-variable QP, min 0.068 z^2 - 1.24 z,
+    # -0.54 <= z <= 0.22 -> 9.13); the MPC's own torque-box check turns that into a reported failure
     "qpoases": {"printLevel": "none", "sparse": False, "hessian_type": "posdef",
                 "terminationTolerance": 1e-12},
     # OSQP (ADMM) needs tens of thousands of iterations for 1e-6 here; capped so it fails instead of
