@@ -149,6 +149,8 @@ def test_nonlinear_plant_rk4_compiled_interpreted_and_cvodes_agree(truth):
     assert np.max(np.abs(comp.x[:, :nq] - ref.x[:, :nq])) < 1e-6
     with pytest.raises(ValueError, match="compile"):
         simulate(c, truth, compile="yes", **kw)
+    with pytest.raises(ValueError, match="compile=True applies"):
+        simulate(c, truth, compile=True, integrator="cvodes", **kw)
 
 def test_torque_limit_is_applied_and_counted(design):
     c = _pd()

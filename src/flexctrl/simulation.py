@@ -195,7 +195,10 @@ def simulate(controller, plant, *, t_final: float, reference: Callable[[float], 
     if not (math.isfinite(t_final) and t_final > 0):
         raise ParameterError(f"t_final must be a positive duration in seconds, got {t_final!r}")
     dt = float(controller.dt)
-    resolve_compile(compile)  # validated whatever the plant
+    resolve_compile(compile)  # rejects anything but True, False and "auto"
+    if compile is True and not (isinstance(plant, ArmDynamics) and integrator == "rk4"):
+        raise ParameterError("compile=True applies to a nonlinear plant (ArmDynamics) with integrator='rk4'; "
+                             "drop it (or pass 'auto') for this plant")
     if isinstance(plant, CoupledModel):
         P = _LinearPlant(plant, dt)
     elif isinstance(plant, ArmDynamics):
