@@ -171,9 +171,31 @@ def newton_deflection(gradient_and_hessian, q: np.ndarray, n: int, *, reach: flo
                       max_iter: int = 50) -> np.ndarray:
     """Newton's method on dV/ddelta (q) = 0 over the modal block q[n:] of ``q`` (updated in place).
 
-    ``gradient_and_hessian(q)`` returns (dV/ddelta, d2V/ddelta2) at q; convergence and errors as in
-    :func:`static_equilibrium` (``reach``: the arm's length [m]). Shared by it and by the robustness
-    truth plants, which evaluate V's derivatives through their own compiled functions.
+    Shared by :func:`static_equilibrium` and the robustness truth plants, which evaluate V's
+    derivatives through their own buffered CasADi functions.
+
+    Parameters
+    ----------
+    gradient_and_hessian : callable
+        ``q -> (dV/ddelta, d2V/ddelta2)`` at q, shapes (n_d,) [N] and (n_d, n_d) [N/m].
+    q : numpy.ndarray, shape (n + n_d,)
+        Joint angles [rad] (kept) and the modal start [m] (overwritten by the solution).
+    n : int
+        Number of joints (the leading entries of q that stay fixed).
+    reach : float
+        The arm's length [m], for the absolute part of the convergence test.
+    tol, max_iter : float, int
+        As in :func:`static_equilibrium`.
+
+    Returns
+    -------
+    numpy.ndarray
+        ``q`` itself, with q[n:] = delta_eq.
+
+    Raises
+    ------
+    SolverError
+        On a singular d2V/ddelta2 (buckling) or without convergence.
     """
     for _ in range(max_iter):
         g, H = gradient_and_hessian(q)
