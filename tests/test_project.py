@@ -90,7 +90,7 @@ def test_every_lazy_name_resolves_and_unknown_names_fail():
 
     for name in flexctrl.__all__:
         assert getattr(flexctrl, name) is not None
-    with pytest.raises(AttributeError, match="no attribute 'simulat'"):
+    with pytest.raises(AttributeError, match="no attribute 'simulat'; did you mean 'simulate'"):
         flexctrl.simulat  # noqa: B018
 
 

@@ -8,6 +8,7 @@ dependency (scientific-python's ``lazy_loader`` does the same).
 
 from __future__ import annotations
 
+import difflib
 import importlib
 import sys
 from typing import Callable
@@ -20,7 +21,9 @@ def attach(package: str, exports: dict[str, tuple[str, ...]]) -> tuple[Callable,
     def __getattr__(name: str):
         module = where.get(name)
         if module is None:
-            raise AttributeError(f"module {package!r} has no attribute {name!r}")
+            close = difflib.get_close_matches(name, where, n=1)
+            hint = f"; did you mean {close[0]!r}?" if close else ""
+            raise AttributeError(f"module {package!r} has no attribute {name!r}{hint}")
         value = getattr(importlib.import_module(f"{package}.{module}"), name)
         setattr(sys.modules[package], name, value)  # later lookups skip __getattr__
         return value
