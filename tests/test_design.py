@@ -118,6 +118,24 @@ def test_run_bundled_design_writes_a_report(name, tmp_path):
         assert len(summary["seed_figures"]) == 10
 
 
+
+@pytest.mark.slow
+def test_two_link_report_analyses_each_feedback_loop_once_and_the_mpc_small_signal(tmp_path):
+    """Shaped entries share their controller's loop (a shaper is feedforward); the MPC enters as its
+    unconstrained law. Checked on the bundled two-link design, shortened."""
+    from flexctrl.report import run_design
+
+    d = load_design(DESIGNS / "two_link.toml", overrides=["maneuver.t_final=1.5", "robustness.samples=3"])
+    summary = run_design(d, tmp_path, quiet=True)
+    rob = summary["robustness"]
+    assert [i["controller"] for i in rob["intervals"]] == ["PD", "LQI", "MPC (unconstrained)"]
+    assert [s["controller"] for s in rob["studies"]] == ["PD", "LQI", "MPC (unconstrained)"]
+    mpc = rob["intervals"][2]
+    assert mpc["lower"] is not None and 0 < mpc["lower"] < 200.0  # the joint-1 stiffness it was designed at
+    report = (tmp_path / "report.md").read_text()
+    assert "PD + ZVD shares the feedback loop of PD; LQI + ZV shares the feedback loop of LQI" in report
+    assert [c["name"] for c in summary["controllers"]] == ["PD", "PD + ZVD", "LQI", "LQI + ZV", "MPC"]
+
 @pytest.mark.slow
 def test_killed_run_resumes_its_robustness_study(tmp_path):
     """SIGKILL during the Monte Carlo, run again with the same --out: same table, nothing computed twice."""

@@ -266,14 +266,22 @@ def run_design(design: Design, out: Path, *, quiet: bool = True, log=print) -> d
                 if design.truth == "nonlinear" else truth_lin
             man = design.maneuver
             results, rows, ctrl_summary = {}, [], []
-            controllers = {}
+            controllers = {}   # the feedback loops the robustness study analyses, each once
+            loop_of, shared = {}, {}  # feedback-law key -> its label; label -> entries sharing it
             for spec in design.controllers:
                 say(f"controller {spec.name} ...")
                 ctl = build_controller(spec, design_model, n, design.torque_limit)
-                if spec.type in ("pd", "lqg", "lqi"):
-                    controllers[spec.name] = ctl  # the linear loops the robustness study analyses
-                elif spec.type == "mpc":  # its small-signal loop: the law while no limit is active
-                    controllers[f"{spec.name} (unconstrained)"] = ctl.unconstrained_controller()
+                if spec.type in ("pd", "lqg", "lqi", "mpc"):
+                    # a shaper filters the reference: it leaves the loop (and its robustness) unchanged
+                    law = {k: v for k, v in spec.options.items() if not k.startswith("shaper")}
+                    key = json.dumps([spec.type, spec.dt, _jsonable(law)], sort_keys=True)
+                    if key in loop_of:
+                        shared[loop_of[key]].append(spec.name)
+                    else:
+                        # an MPC enters as its small-signal loop: the law while no limit is active
+                        label = f"{spec.name} (unconstrained)" if spec.type == "mpc" else spec.name
+                        loop_of[key], shared[label] = label, []
+                        controllers[label] = ctl.unconstrained_controller() if spec.type == "mpc" else ctl
                 shaper = None
                 linear = spec.type in ("pd", "lqg", "lqi")
                 if spec.options.get("shaper", "none") != "none" and not linear:
@@ -338,6 +346,11 @@ def run_design(design: Design, out: Path, *, quiet: bool = True, log=print) -> d
                            "per link, new roots and modes at every stiffness). Stable interval (ends to 1e-6 "
                            "relative; 'none' = no end inside the searched 1e-3..1e3 x nominal):", "",
                            _table(["controller", "lower [N m/rad]", "nominal", "upper [N m/rad]"], rob_rows), ""]
+                    same = [f"{', '.join(v)} {'shares' if len(v) == 1 else 'share'} the feedback loop of {k}"
+                            for k, v in shared.items() if v]
+                    if same:
+                        md += ["; ".join(same) + " (an input shaper filters the reference and leaves the loop "
+                               "unchanged), so each loop is analysed once.", ""]
                     if any(spec.type == "mpc" for spec in design.controllers):
                         md += ["An MPC enters as its control law while no limit is active (\"unconstrained\": "
                                "Kalman filter and first-move gain, `LinearMPC.unconstrained_controller`), i.e. its "
