@@ -100,3 +100,18 @@ def test_import_flexctrl_loads_no_numerical_back_end():
             "print(sorted(m for m in ('numba', 'casadi', 'control', 'matplotlib') if m in sys.modules))")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout
     assert out.strip() == "[]"
+
+
+@pytest.mark.parametrize("package", ["flexctrl", "flexctrl.models"])
+def test_static_imports_list_every_lazy_name(package):
+    """The TYPE_CHECKING imports (for IDEs and the API docs) must name exactly the lazy exports."""
+    import ast
+    import importlib
+
+    mod = importlib.import_module(package)
+    tree = ast.parse(Path(mod.__file__).read_text())
+    block = next(n for n in tree.body if isinstance(n, ast.If) and getattr(n.test, "id", "") == "TYPE_CHECKING")
+    static = {a.name for n in block.body if isinstance(n, ast.ImportFrom) for a in n.names}
+    lazy = set(mod.__all__) - {"InadmissibleTipBodyError", "InadmissibleTipBodyWarning", "NotCertifiedWarning",
+                                "ParameterError", "SolverError"}
+    assert static == lazy

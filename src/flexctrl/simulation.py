@@ -101,7 +101,7 @@ _COMPILE_PAYS_OFF = 10_000
 def _compile_pays(compile, plant: ArmDynamics, n_substeps: int) -> bool:
     if compile != "auto":
         return resolve_compile(compile)
-    if "compiled_forward_dynamics" in vars(plant.symbolic):  # already compiled in this process
+    if plant.symbolic.forward_dynamics_is_compiled:
         return True
     return n_substeps >= _COMPILE_PAYS_OFF and resolve_compile("auto")
 

@@ -157,6 +157,8 @@ class ArmSymbolic:
         ``(q, p) -> d2V/dq2`` (n_q, n_q).
     compiled_forward_dynamics : casadi.Function
         ``forward_dynamics`` compiled to machine code (lazy, see the property).
+    forward_dynamics_is_compiled : bool
+        Whether that compilation has happened in this process.
     """
 
     n_modes: tuple[int, ...]
@@ -172,6 +174,11 @@ class ArmSymbolic:
     linearization: ca.Function = field(repr=False)
     potential_gradient: ca.Function = field(repr=False)
     potential_hessian: ca.Function = field(repr=False)
+
+    @property
+    def forward_dynamics_is_compiled(self) -> bool:
+        """Whether :attr:`compiled_forward_dynamics` has been built in this process already."""
+        return "compiled_forward_dynamics" in vars(self)  # where functools.cached_property keeps it
 
     @functools.cached_property
     def compiled_forward_dynamics(self) -> ca.Function:

@@ -6,7 +6,7 @@ joint i's stiffness sigma_i changes only link i's mode problem (its K = sigma_i 
 tip bodies do not depend on stiffness), so :class:`TruthPlants` recomputes that link's modes and
 re-evaluates the cached parameter-generic CasADi model: no symbolic rebuild per sample.
 
-Fast path (the robustness sweeps' hot loop). The linearisation at a static equilibrium is exactly
+Per sample (the robustness sweeps' hot loop). The linearisation at a static equilibrium is exactly
 the second-order model M q'' + D q' + K q = B tau (:mod:`flexctrl.models.linearize`), so a sample
 needs only: the new link's wave numbers and modal integrals (:func:`flexctrl.modal.shapes.modal_integrals`,
 compiled); without gravity the deflection-free operating point, with gravity the new static
@@ -116,10 +116,10 @@ class TruthPlants:
         self._u0 = np.asarray(self.nominal.u0)
         self.output_names = tuple(self.nominal.ss.output_labels)
         self.n_q = self.nominal.dynamics.n_q
-        self._init_fast()
+        self._build_functions()
 
-    # ---------------------------------------------------------------- fast path
-    def _init_fast(self):
+    # ---------------------------------------------------------------- per-sample numerics
+    def _build_functions(self):
         sym, lay = self._sym, self._sym.layout
         n, nq = self.arm.n_links, self.n_q
         self._p0 = lay.pack(self._values, global_parameters(self.arm))
@@ -133,7 +133,7 @@ class TruthPlants:
         C = ca.substitute(ca.jacobian(sym.outputs(x, p), x), x, ca.vertcat(q_op, ca.SX.zeros(nq)))
         K = sym.potential_hessian(q_op, p)
         outs = [ca.densify(v) for v in (sym.mass_matrix(q_op, p), K, C)]
-        self._fast_fn = ca.Function("truth_fast", [p, q], ca.cse(outs), ["p", "q"], ["M", "K", "C"])
+        self._mkc_fn = ca.Function("truth_M_K_C", [p, q], ca.cse(outs), ["p", "q"], ["M", "K", "C"])
         if self._gravity:  # dV/ddelta and its Jacobian for the static deflection of each sample
             grad = sym.potential_gradient(q, p)[n:]
             self._eq_fn = ca.Function("truth_equilibrium", [p, q], [ca.densify(grad), ca.densify(K[n:, n:])],
@@ -153,6 +153,9 @@ class TruthPlants:
         if not self._gravity:
             return q
         n, m = self.arm.n_links, self.n_q - self.arm.n_links
+        # a buffer bound to q itself (Newton updates q in place), made per call: sweeps on a thread
+        # pool share one TruthPlants. (flexctrl._casadi.BufferedFunction would copy q in and g, H out
+        # at every iteration: +110 us per sample, measured.)
         g, H = np.empty(m), np.empty((m, m))
         buf, run = self._eq_fn.buffer()
         buf.set_arg(0, memoryview(p))
@@ -160,7 +163,7 @@ class TruthPlants:
         buf.set_res(0, memoryview(g))
         buf.set_res(1, memoryview(H))  # symmetric: CasADi's column-major order does not matter
 
-        def gradient_and_hessian(_q):  # q is bound to the buffer and updated in place by Newton
+        def gradient_and_hessian(_q):  # _q is q, already bound to the buffer
             run()
             return g, H
 
@@ -197,7 +200,7 @@ class TruthPlants:
         nq, nx = self.n_q, 2 * self.n_q
         Mt, Kt, Ct = np.empty((nq, nq)), np.empty((nq, nq)), np.empty((nx, self._ny))
         q0 = self._operating_point(p)
-        buf, run = self._fast_fn.buffer()
+        buf, run = self._mkc_fn.buffer()
         buf.set_arg(0, memoryview(p))
         buf.set_arg(1, memoryview(q0))
         buf.set_res(0, memoryview(Mt))
