@@ -6,6 +6,7 @@ import shutil
 
 import control
 import numpy as np
+import scipy.linalg
 import pytest
 
 from flexctrl.controllers.lqr import lqg, lqr_design
@@ -47,13 +48,19 @@ def _lqi(design):
     return lqg(d, sensors=["theta1", "theta2", "joint_deflection1", "joint_deflection2"])
 
 
-def test_lqr_gain_equals_python_control(design):
+def test_lqr_gain_satisfies_the_riccati_optimality_conditions(design):
+    # Independent of any Riccati solver: the cost matrix of the loop the gain closes is the solution
+    # of a Lyapunov equation, and an optimal gain must equal (R + B'PB)^-1 B'PA for that P.
     Q = np.diag(np.linspace(1.0, 12.0, 12))
+    R = np.diag([0.5, 2.0])
     d = lqr_design(design, Q, [0.5, 2.0], dt=DT)
     sysd = control.c2d(design.ss, DT, method="zoh")
-    K, _, _ = control.dlqr(sysd.A, sysd.B, Q, np.diag([0.5, 2.0]))
-    np.testing.assert_allclose(d.K, K, rtol=1e-10, atol=1e-12)
-    assert np.all(np.abs(np.linalg.eigvals(sysd.A - sysd.B @ K)) < 1)
+    A, B = np.asarray(sysd.A), np.asarray(sysd.B)
+    Acl = A - B @ d.K
+    assert np.all(np.abs(np.linalg.eigvals(Acl)) < 1)
+    P = scipy.linalg.solve_discrete_lyapunov(Acl.T, Q + d.K.T @ R @ d.K)
+    K_opt = np.linalg.solve(R + B.T @ P @ B, B.T @ P @ A)
+    np.testing.assert_allclose(d.K, K_opt, rtol=1e-7, atol=1e-9 * np.abs(K_opt).max())
 
 
 @pytest.mark.parametrize("integral", [False, True])

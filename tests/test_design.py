@@ -51,7 +51,7 @@ def test_every_problem_is_reported_at_once_with_key_paths():
     (("samples = 21", "samples = 0"), "robustness.samples", ">= 1"),
     (('sensors = ["theta1", "theta2", "joint_deflection1", "joint_deflection2"]\nshaper = "zv"',
       'sensors = ["theta1", "strain7"]\nshaper = "zv"'), "controllers[3].sensors", "not an output"),
-    (("kp = [8.0, 1.0]", "kp = [8.0, 1.0, 3.0]"), "controllers[0].kp", "one per joint"),
+    (("kp = [20.2, 10.2]", "kp = [20.2, 10.2, 3.0]"), "controllers[0].kp", "one per joint"),
     (("torque_limit = [3.0, 1.0]", "torque_limit = [3.0, -1.0]"), "maneuver.torque_limit[1]", "> 0"),
 ])
 def test_malformed_designs(edit, path, words):

@@ -2,7 +2,8 @@
 
 Designs are discrete-time, at the controller's sample period ``dt``: the design model's
 StateSpace is discretised with a zero-order hold (``control.c2d``), the gain comes from
-``control.dlqr`` and the Kalman gain from ``control.dlqe``.
+``control.dlqr`` and the Kalman gain from ``control.dlqe`` (through :mod:`flexctrl.controllers.riccati`,
+which fixes the back-end policy: scipy first, then slycot where installed).
 
 Tracking: a joint-angle reference r maps to the steady state (x_s, u_s) = (N_x, N_u) (r - r0)
 solving A x_s + B u_s = 0, theta(x_s) = r - r0 (the arm at rest at the target, deflected as
@@ -19,8 +20,9 @@ from dataclasses import dataclass, field
 import control
 import numpy as np
 
-from ..errors import ParameterError
+from ..errors import ParameterError, SolverError
 from ..models.linearize import CoupledModel
+from . import riccati
 from .base import LinearController, sensor_rows
 
 __all__ = ["LQRDesign", "lqr_design", "lqg"]
@@ -163,16 +165,16 @@ def lqr_design(model: CoupledModel, Q, R, *, dt: float, integral: bool = False,
             if integral:
                 Ac = np.block([[A, np.zeros((n_x, n))], [-Ct, np.zeros((n, n))]])
                 Bc = np.vstack([B, np.zeros((n, n))])
-            K, _, _ = control.lqr(Ac, Bc, Qa, Rm)
-            K = np.asarray(K)
+            K, _, _ = riccati.lqr(Ac, Bc, Qa, Rm)
             poles = np.linalg.eigvals(Aa - Ba @ K)  # of the sampled loop it will run as
         else:
-            K, _, poles = control.dlqr(Aa, Ba, Qa, Rm)
-    except (np.linalg.LinAlgError, ValueError) as exc:
+            K, _, poles = riccati.dlqr(Aa, Ba, Qa, Rm)
+    except SolverError as exc:
         raise ParameterError(
-            f"the discrete Riccati equation has no stabilising solution for these weights ({exc}); Q must "
-            "penalise every marginally stable mode: weight the joint angles (e.g. Q={'theta1': 100, ...}) "
-            "and, for LQI, the integral states"
+            f"{'continuous' if method == 'continuous' else 'discrete'} {'LQI' if integral else 'LQR'} design failed for these "
+            f"weights ({exc}); Q must penalise every marginally stable mode: weight the joint angles (e.g. "
+            "Q={'theta1': 100, ...}) and, for LQI, the integral states; if they are weighted already, try "
+            "method='continuous' or a smaller dt"
         ) from None
     return LQRDesign(K=np.asarray(K), Ad=Aa, Bd=Ba, Q=Qa, R=Rm, Nx=Nx, Nu=Nu, poles=np.asarray(poles), dt=float(dt),
                      integral=bool(integral), method=method, model=model)
@@ -218,8 +220,7 @@ def lqg(design: LQRDesign, *, sensors, process_noise=1e-2, measurement_noise=1e-
     RN = np.diag(np.broadcast_to(RN, (len(sensors),))) if RN.ndim == 1 else RN
     G = np.hstack([Bd, np.eye(n_x)])
     QG = np.block([[QN, np.zeros((n, n_x))], [np.zeros((n_x, n)), state_noise * np.eye(n_x)]])
-    L, _, obs_poles = control.dlqe(Ad, G, Cs, QG, RN)
-    L = np.asarray(L)
+    L, _, obs_poles = riccati.dlqe(Ad, G, Cs, QG, RN)
     Kx = design.K[:, :n_x]
     ff = Kx @ design.Nx + design.Nu  # reference feed-forward
     ny = len(sensors)

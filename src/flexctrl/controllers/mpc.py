@@ -92,6 +92,7 @@ import scipy.linalg
 
 from ..errors import ParameterError, SolverError
 from ..models.linearize import CoupledModel
+from . import riccati
 from .base import (ControllerStep, LinearController, check_measurement, check_reference, project_onto_actuator_limits,
                    sensor_rows)
 from .lqr import _check_model, _weight_matrix
@@ -231,7 +232,7 @@ def _kalman_filter(Ad, Bd, ss, sensors, y0, options) -> _KalmanFilter:
     G = np.hstack([Bd, np.eye(n_x)])
     QG = scipy.linalg.block_diag(QN, sn * np.eye(n_x))
     try:
-        L, P, poles = control.dlqe(Ad, G, Cs, QG, RN)
+        L, P, poles = riccati.dlqe(Ad, G, Cs, QG, RN)
     except Exception as exc:  # python-control raises several types for an undetectable pair
         raise ParameterError(
             f"the Kalman filter on sensors {list(sensors)} cannot be designed ({exc}); the sensors must "
@@ -908,7 +909,7 @@ def linear_mpc(model: CoupledModel, *, dt: float, horizon: int, Q, R, P=None, to
     sysd = control.c2d(ss, dt, method="zoh")
     Ad, Bd = np.asarray(sysd.A), np.asarray(sysd.B)
     try:
-        K, S, _ = control.dlqr(Ad, Bd, Qm, Rm)
+        K, S, _ = riccati.dlqr(Ad, Bd, Qm, Rm)
     except Exception as exc:
         raise SolverError(
             f"the discrete Riccati equation of (Ad, Bd, Q, R) has no stabilising solution ({exc}); Q must "

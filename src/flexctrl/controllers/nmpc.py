@@ -64,6 +64,7 @@ import numpy as np
 from ..errors import ParameterError, SolverError
 from ..models.arm import ArmDynamics, resolve_compile
 from ..models.linearize import static_equilibrium
+from . import riccati
 from .base import ControllerStep, check_measurement, check_reference, project_onto_actuator_limits
 from .lqr import _weight_matrix
 from .mpc import _check_dt, _check_horizon, _default_sensors, _positive_vector
@@ -838,7 +839,7 @@ def nonlinear_mpc(dynamics: ArmDynamics, *, dt: float, horizon: int, Q, R, torqu
     if np.min(np.linalg.eigvalsh(Qm)) < -1e-10 * max(1.0, np.abs(Qm).max()):
         raise ParameterError("Q must be positive semidefinite")
     try:
-        K, S, _ = control.dlqr(Ad, Bd, Qm, Rm)
+        K, S, _ = riccati.dlqr(Ad, Bd, Qm, Rm)
     except Exception as exc:
         raise SolverError(f"the discrete Riccati equation at configuration={cfg.tolist()} has no stabilising "
                           f"solution ({exc}); weight the joint angles in Q") from exc
