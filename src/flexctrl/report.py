@@ -65,12 +65,14 @@ def build_controller(spec: ControllerSpec, design_model, n_joints: int, torque_l
     if spec.type in ("lqg", "lqi"):
         d = lqr_design(design_model, o["Q"], o["R"], dt=spec.dt, integral=spec.type == "lqi",
                        integral_weight=o.get("integral_weight", 1.0))
-        return lqg(d, sensors=o["sensors"], process_noise=o["process_noise"], measurement_noise=o["measurement_noise"])
+        return lqg(d, sensors=o["sensors"], process_noise=o["process_noise"], measurement_noise=o["measurement_noise"],
+                   anti_windup=bool(o.get("anti_windup", True)) if spec.type == "lqi" else True)
     if spec.type == "mpc":
         from .controllers.mpc import linear_mpc
 
         return linear_mpc(design_model, dt=spec.dt, horizon=o["horizon"], Q=o["Q"], R=o["R"],
-                          torque_limit=list(torque_limit), sensors=o.get("sensors"))
+                          torque_limit=list(torque_limit), sensors=o.get("sensors"),
+                          preview=bool(o.get("preview", True)))
     if spec.type == "nmpc":
         from .controllers.nmpc import nonlinear_mpc
 

@@ -14,6 +14,19 @@ Linear controllers are discrete-time LTI systems in deviation variables about th
 
 available as a named python-control system by :meth:`LinearController.as_lti`; that is what
 :func:`flexctrl.closed_loop` interconnects with a plant.
+
+Actuator saturation (DESIGN 4.1: controllers see the torque actually applied). A controller that
+knows the actuator limit |tau_i| <= torque_limit_i (:meth:`LinearController.with_torque_limit`)
+clips its own command and corrects its running state with the difference between the applied and
+the commanded torque:
+
+    u_cmd[k] = u0 + Cc xc[k] + Dc e[k],   u[k] = clip(u_cmd[k], -torque_limit, torque_limit),
+    xc[k+1] = Ac xc[k] + Bc e[k] + Baw (u[k] - u_cmd[k]).
+
+``Baw`` puts the applied torque into an observer (rows B_d: the estimate is propagated with the
+torque the plant received) and implements anti-windup of integrators (back-calculation, see
+:func:`flexctrl.controllers.lqr.lqg`). While no limit is active u = u_cmd and the correction is
+zero, so the LTI form above (closed loop, stability intervals, margins) is unchanged.
 """
 
 from __future__ import annotations
@@ -21,21 +34,61 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from typing import Any, Protocol
 
+import dataclasses
+
 import control
 import numpy as np
 
 from ..errors import ParameterError
 
-__all__ = ["Controller", "ControllerStep", "LinearController", "LinearControllerState"]
+__all__ = ["Controller", "ControllerStep", "LinearController", "LinearControllerState", "check_torque_limit",
+           "tighter_limit"]
 
 
 @dataclass(frozen=True)
 class ControllerStep:
-    """One controller step: torques [N m], the new running state, and a status string ("ok" or why not)."""
+    """One controller step.
+
+    Attributes
+    ----------
+    u : numpy.ndarray, shape (n_joints,)
+        Torques to apply [N m] (within the actuator limit the controller knows).
+    state : Any
+        The new running state.
+    status : str
+        "ok" or why not.
+    u_unsaturated : numpy.ndarray or None, shape (n_joints,)
+        The command before the controller clipped it to its torque limit [N m] (None: not
+        clipped, ``u`` is the command).
+    """
 
     u: np.ndarray
     state: Any
     status: str = "ok"
+    u_unsaturated: np.ndarray | None = None
+
+
+def check_torque_limit(limit, n: int, *, name: str = "torque_limit") -> np.ndarray:
+    """``limit`` [N m] as n finite values > 0 (a scalar is broadcast); ParameterError naming ``name``."""
+    try:
+        v = np.asarray(limit, dtype=float)
+    except (TypeError, ValueError):
+        v = np.array(np.nan)
+    if v.ndim == 0:
+        v = np.full(n, float(v))
+    if v.shape != (n,) or not np.all(np.isfinite(v)) or np.any(v <= 0):
+        raise ParameterError(f"{name} must be a finite torque > 0 [N m] or {n} of them (one per joint), "
+                             f"got {limit!r}")
+    return v
+
+
+def tighter_limit(own, given) -> np.ndarray:
+    """Element-wise the tighter of two torque limits [N m] (either may be None)."""
+    if own is None:
+        return np.array(given, float)
+    if given is None:
+        return np.array(own, float)
+    return np.minimum(own, given)
 
 
 class Controller(Protocol):
@@ -86,6 +139,11 @@ class LinearController:
         the measured joint angles); zeros if None.
     info : dict
         Design data (gains, weights, poles) for reports.
+    torque_limit : numpy.ndarray or None, shape (n_joints,)
+        Actuator limit |tau_i| <= torque_limit_i [N m] the controller clips its command to (set by
+        :meth:`with_torque_limit`); None: no clipping.
+    Baw : numpy.ndarray or None, shape (n_c, n_joints)
+        Applied-torque correction of the state update (module docstring); None means zeros.
     """
 
     name: str
@@ -101,6 +159,8 @@ class LinearController:
     u0: np.ndarray
     xc0: Any = None
     info: dict = field(default_factory=dict)
+    torque_limit: np.ndarray | None = None
+    Baw: np.ndarray | None = None
 
     def __post_init__(self) -> None:
         if not (np.isfinite(self.dt) and self.dt > 0):
@@ -110,6 +170,23 @@ class LinearController:
         for k, s in shapes.items():
             if getattr(self, k).shape != s:
                 raise ParameterError(f"LinearController.{k} must have shape {s}, got {getattr(self, k).shape}")
+        if self.Baw is not None:
+            Baw = np.asarray(self.Baw, float)
+            if Baw.shape != (nc, self.n_joints) or not np.all(np.isfinite(Baw)):
+                raise ParameterError(f"LinearController.Baw must be finite with shape {(nc, self.n_joints)}, "
+                                     f"got {Baw.shape}")
+            object.__setattr__(self, "Baw", Baw)
+        if self.torque_limit is not None:
+            object.__setattr__(self, "torque_limit", check_torque_limit(self.torque_limit, self.n_joints))
+
+    def with_torque_limit(self, limit) -> "LinearController":
+        """A copy that knows the actuator limit |tau_i| <= limit_i [N m] (scalar or per joint).
+
+        The copy clips its command to the limit (the tighter of ``limit`` and any it already
+        has) and updates its state with the clipped torque through ``Baw`` (module docstring).
+        """
+        lim = check_torque_limit(limit, self.n_joints, name="limit")
+        return dataclasses.replace(self, torque_limit=tighter_limit(self.torque_limit, lim))
 
     def start(self, y0: np.ndarray, r0: np.ndarray) -> LinearControllerState:
         """Initial state: zeros, or ``xc0(y - y0, r - r0)``."""
@@ -118,10 +195,16 @@ class LinearController:
         return LinearControllerState(np.asarray(self.xc0(np.asarray(y0) - self.y0, np.asarray(r0) - self.r0)))
 
     def step(self, state: LinearControllerState, y: np.ndarray, r: np.ndarray) -> ControllerStep:
-        """u = u0 + Cc xc + Dc e, xc+ = Ac xc + Bc e, e = [y - y0; r - r0]."""
+        """u_cmd = u0 + Cc xc + Dc e, u = clip(u_cmd), xc+ = Ac xc + Bc e + Baw (u - u_cmd), e = [y - y0; r - r0]."""
         e = np.concatenate([np.asarray(y, float) - self.y0, np.asarray(r, float) - self.r0])
-        u = self.u0 + self.Cc @ state.xc + self.Dc @ e
-        return ControllerStep(u=u, state=LinearControllerState(self.Ac @ state.xc + self.Bc @ e))
+        u_cmd = self.u0 + self.Cc @ state.xc + self.Dc @ e
+        xc = self.Ac @ state.xc + self.Bc @ e
+        if self.torque_limit is None:
+            return ControllerStep(u=u_cmd, state=LinearControllerState(xc))
+        u = np.clip(u_cmd, -self.torque_limit, self.torque_limit)
+        if self.Baw is not None:
+            xc = xc + self.Baw @ (u - u_cmd)
+        return ControllerStep(u=u, state=LinearControllerState(xc), u_unsaturated=u_cmd)
 
     def as_lti(self) -> control.StateSpace:
         """The controller as a discrete python-control system on deviation signals.

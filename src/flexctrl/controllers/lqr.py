@@ -10,10 +10,14 @@ gravity requires). The law is u = u0 + u_s - K_x (x_hat - x_s) - K_z z, with z t
 (r - theta) for LQI (``integral=True``) and x_hat the Kalman estimate (predictor form,
 x_hat+ = A x_hat + B u + L (y - C x_hat)) built from the sensors the design names: the controller
 never reads plant states.
+
+Saturation (:func:`lqg`, ``anti_windup``): under an actuator limit the observer is propagated with
+the torque actually applied, and the LQI's integrator is corrected by back-calculation.
 """
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 
 import control
@@ -178,9 +182,46 @@ def lqr_design(model: CoupledModel, Q, R, *, dt: float, integral: bool = False,
                      integral=bool(integral), method=method, model=model)
 
 
+def _anti_windup_rows(Kz: np.ndarray, dt: float, tracking_time) -> tuple[np.ndarray, float]:
+    """Integrator rows of Baw for back-calculation, and the tracking time T_t used [s]."""
+    if tracking_time is None:
+        tracking_time = dt
+    try:
+        Tt = float(tracking_time)
+    except (TypeError, ValueError):
+        Tt = math.nan
+    if not (math.isfinite(Tt) and Tt >= dt):
+        raise ParameterError(f"tracking_time must be a time [s] >= the sample period dt = {dt:g} s (dt/T_t <= 1: "
+                             f"at most the whole excess is removed per sample), got {tracking_time!r}")
+    if np.linalg.cond(Kz) > 1e12:
+        raise ParameterError("anti_windup: the integral gain K_z is singular, so the integrators cannot be "
+                             "tracked back to the applied torque; weight every integral state "
+                             "(integral_weight > 0 per joint) or pass anti_windup=False")
+    return -(dt / Tt) * np.linalg.inv(Kz), Tt
+
+
 def lqg(design: LQRDesign, *, sensors, process_noise=1e-2, measurement_noise=1e-6,
-        state_noise=1e-10) -> LinearController:
+        state_noise=1e-10, anti_windup: bool = True, tracking_time: float | None = None) -> LinearController:
     """LQG: the LQR/LQI gain closed through a steady-state Kalman filter on named sensors.
+
+    Under an actuator limit (the controller's :meth:`~flexctrl.controllers.base.LinearController.with_torque_limit`,
+    which :func:`flexctrl.simulate` applies for its ``torque_limit``) the command u_cmd is clipped
+    to u and the state update gets Baw (u - u_cmd):
+
+    * observer rows, always: Baw_x = B_d, so x_hat+ = A x_hat + B_d (u - u0) + L (y - C x_hat)
+      is propagated with the torque actually applied (not the command);
+    * integrator rows of an LQI, with ``anti_windup`` (back-calculation): the integral's torque
+      contribution -K_z z is pulled towards the applied torque with tracking time T_t,
+
+          z+ = z + dt (r - theta) - (dt / T_t) K_z^-1 (u - u_cmd),
+
+      i.e. -K_z z moves by (dt / T_t)(u - u_cmd) per sample while saturated. The default
+      T_t = dt removes the whole excess in one sample; a larger T_t unwinds more gently.
+      ``anti_windup=False`` leaves the integrators free to wind up (the observer still sees the
+      applied torque).
+
+    Unsaturated, u = u_cmd and none of this acts: the LTI form (closed loop, stability
+    intervals, margins) does not depend on ``anti_windup``.
 
     Parameters
     ----------
@@ -195,11 +236,16 @@ def lqg(design: LQRDesign, *, sensors, process_noise=1e-2, measurement_noise=1e-
         Sensor noise covariance (in each sensor's unit squared), scalar or per sensor.
     state_noise : float
         Small covariance added on every state (keeps the filter well posed).
+    anti_windup : bool
+        LQI only: back-calculation of the integrators under saturation (above); default on.
+    tracking_time : float, optional
+        Back-calculation tracking time T_t [s], >= dt; default dt.
 
     Returns
     -------
     LinearController
-        States [x_hat; z]; ``info`` holds K, L and the controller and observer poles.
+        States [x_hat; z]; ``info`` holds K, L, the controller and observer poles, and the
+        anti-windup law (``anti_windup``, ``tracking_time``).
     """
     if not isinstance(design, LQRDesign):
         raise ParameterError(f"design must be an LQRDesign from lqr_design(...), got {type(design).__name__}")
@@ -246,6 +292,16 @@ def lqg(design: LQRDesign, *, sensors, process_noise=1e-2, measurement_noise=1e-
         Ac = Ad - L @ Cs - Bd @ Kx
         Bc = np.hstack([L, Bd @ ff])
     Dc = np.hstack([np.zeros((n, ny)), ff])
+    if not isinstance(anti_windup, (bool, np.bool_)):
+        raise ParameterError(f"anti_windup must be True or False, got {anti_windup!r}")
+    Baw = np.zeros((n_x + (n if design.integral else 0), n))
+    Baw[:n_x] = Bd  # the observer sees the applied torque (not optional: DESIGN 4.1)
+    Tt = None
+    if design.integral and anti_windup:
+        Baw[n_x:], Tt = _anti_windup_rows(design.K[:, n_x:], dt, tracking_time)
+    elif tracking_time is not None:
+        raise ParameterError("tracking_time is the LQI's back-calculation constant: it needs an integral design "
+                             "and anti_windup=True; drop it")
     pinv = np.linalg.pinv(Cs)
     nz = n if design.integral else 0
 
@@ -255,7 +311,8 @@ def lqg(design: LQRDesign, *, sensors, process_noise=1e-2, measurement_noise=1e-
     y0 = np.asarray(model.y0)[rows]
     r0 = np.asarray(model.configuration, float)
     info = dict(K=design.K.tolist(), L=L.tolist(), controller_poles=np.asarray(design.poles).tolist(),
-                observer_poles=np.asarray(obs_poles).tolist(), integral=design.integral)
+                observer_poles=np.asarray(obs_poles).tolist(), integral=design.integral,
+                anti_windup=bool(design.integral and anti_windup), tracking_time=Tt)
     return LinearController(name="LQI" if design.integral else "LQG", dt=dt, sensors=sensors, n_joints=n, Ac=Ac,
                             Bc=Bc, Cc=Cc, Dc=Dc, y0=y0, r0=r0, u0=np.asarray(model.u0, float), xc0=xc0,
-                            info=info)
+                            info=info, Baw=Baw)

@@ -81,6 +81,8 @@ simulation per controller at a time, or build one controller per thread.
 
 from __future__ import annotations
 
+import copy
+import dataclasses
 import math
 import numbers
 from dataclasses import dataclass, field
@@ -92,8 +94,8 @@ import scipy.linalg
 
 from ..errors import ParameterError, SolverError
 from ..models.linearize import CoupledModel
-from .base import (ControllerStep, LinearController, check_measurement, check_reference, project_onto_actuator_limits,
-                   sensor_rows)
+from .base import (ControllerStep, LinearController, check_measurement, check_reference, check_torque_limit,
+                   project_onto_actuator_limits, sensor_rows, tighter_limit)
 from .lqr import _check_model, _weight_matrix
 from .qp import _DEFAULT_SOLVER, QP_SOLVERS, qp_solver
 
@@ -660,10 +662,31 @@ class LinearMPC:
         def xc0(yd, rd):  # as start(): the state that best explains the first measurement
             return pinv @ np.asarray(yd, float)
 
+        # under a limit (with_torque_limit) the filter predicts with the applied torque: Baw = B
         return LinearController(name=f"{self.name} (unconstrained)", dt=self.dt, sensors=self.sensors,
                                 n_joints=self.n_joints, Ac=Ac, Bc=Bc, Cc=Cc, Dc=Dc, y0=np.asarray(kf.y0),
                                 r0=np.asarray(self.r0, float), u0=np.asarray(self.u0, float), xc0=xc0,
-                                info=dict(K=K1.tolist(), M=kf.M.tolist(), source="linear MPC, no constraint active"))
+                                info=dict(K=K1.tolist(), M=kf.M.tolist(), source="linear MPC, no constraint active"),
+                                Baw=self.Bd.copy())
+
+    def with_torque_limit(self, limit) -> "LinearMPC":
+        """A copy that knows the actuator limit |tau_i| <= limit_i [N m] (scalar or per joint).
+
+        The copy's QP bounds every planned torque by the tighter of ``limit`` and its own
+        ``torque_limit`` (where its own is tighter it is kept), its fallback projects onto the same
+        box, and its Kalman filter predicts with that projected torque, i.e. the torque applied.
+        The copy shares this MPC's QP solver (and its buffers): run one of them at a time.
+        """
+        lim = tighter_limit(self.torque_limit, check_torque_limit(limit, self.n_joints, name="limit"))
+        if self.torque_limit is not None and np.array_equal(lim, self.torque_limit):
+            return self
+        qp = copy.copy(self._qp)
+        qp.torque_limit = lim
+        qp_soft = None
+        if self._qp_soft is not None:
+            qp_soft = copy.copy(self._qp_soft)
+            qp_soft.torque_limit = lim
+        return dataclasses.replace(self, torque_limit=lim, _qp=qp, _qp_soft=qp_soft)
 
     # -- the optimisation problem -----------------------------------------------------------
     def steady_state(self, r) -> tuple[np.ndarray, np.ndarray]:

@@ -50,6 +50,7 @@ linearised model at the design configuration, projected onto the actuator limits
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 import os
 import shutil
@@ -64,7 +65,8 @@ import numpy as np
 from ..errors import ParameterError, SolverError
 from ..models.arm import ArmDynamics, resolve_compile
 from ..models.linearize import static_equilibrium
-from .base import ControllerStep, check_measurement, check_reference, project_onto_actuator_limits
+from .base import (ControllerStep, check_measurement, check_reference, check_torque_limit, project_onto_actuator_limits,
+                   tighter_limit)
 from .lqr import _weight_matrix
 from .mpc import _check_dt, _check_horizon, _default_sensors, _positive_vector
 from .qp import QP_SOLVERS, QPSolver
@@ -491,6 +493,24 @@ class NonlinearMPC:
         return ControllerStep(u=u, state=NMPCState(estimator=est, u_prev=u, X=new.X, U=new.U, plan_age=new.plan_age,
                                                    lam_g=new.lam_g, lam_x=new.lam_x, x_hat=x_hat),
                               status=status)
+
+    def with_torque_limit(self, limit) -> "NonlinearMPC":
+        """A copy that knows the actuator limit |tau_i| <= limit_i [N m] (scalar or per joint).
+
+        Its problem bounds every planned torque by the tighter of ``limit`` and its own
+        ``torque_limit`` (where its own is tighter it is kept), its output is projected onto that
+        box, and its estimator predicts with the projected torque, i.e. the torque applied.
+        """
+        lim = tighter_limit(self.torque_limit, check_torque_limit(limit, self.n_joints, name="limit"))
+        if self.torque_limit is not None and np.array_equal(lim, self.torque_limit):
+            return self
+        nlp = self._nlp
+        if nlp is not None:  # IPOPT: the torque bounds are the last N n_u variable bounds
+            nlp = dict(nlp, lbx=nlp["lbx"].copy(), ubx=nlp["ubx"].copy())
+            k = self.horizon * self.n_joints
+            nlp["lbx"][-k:] = -np.tile(lim, self.horizon)
+            nlp["ubx"][-k:] = np.tile(lim, self.horizon)
+        return dataclasses.replace(self, torque_limit=lim, _nlp=nlp, _target_cache={})
 
     # -- problem ----------------------------------------------------------------------------
     def target(self, r) -> tuple[np.ndarray, np.ndarray]:

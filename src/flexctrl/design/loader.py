@@ -45,6 +45,7 @@ class ControllerSpec:
     type: str
     dt: float
     options: dict
+    delay: int = 0
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -254,14 +255,21 @@ def _build(data: dict, source: str, problems: list[Problem]) -> Design | None:
                 problems.append(Problem(f"{p}.sensors", f"{s!r} is not an output of the arm; outputs are {outputs}"))
         if t in ("lqg", "lqi") and "sensors" not in c:
             c["sensors"] = [f"theta{j + 1}" for j in range(n)]
+        for key, types in (("anti_windup", ("lqi",)), ("preview", ("mpc",))):
+            if key in c and t not in types:
+                problems.append(Problem(f"{p}.{key}", f"applies to type {' or '.join(map(repr, types))} only, this "
+                                                      f"controller is {t!r}; remove the key"))
+            elif t in types:
+                c.setdefault(key, True)
         if t in ("mpc", "nmpc") and c.get("shaper", "none") != "none":
             problems.append(Problem(f"{p}.shaper", "shapers apply to linear controllers (pd, lqg, lqi) only"))
         if t in ("mpc", "nmpc") and limit is None:
             problems.append(Problem("maneuver.torque_limit", f"required by {p} (type {t!r}): MPC needs torque limits"))
         if len({cc["name"] for cc in data["controllers"]}) != len(data["controllers"]) and i == 0:
             problems.append(Problem("controllers", "controller names must be unique"))
-        options = {k: v for k, v in c.items() if k not in ("name", "type", "dt")}
-        ctrls.append(ControllerSpec(name=c["name"], type=t, dt=float(c["dt"]), options=options))
+        options = {k: v for k, v in c.items() if k not in ("name", "type", "dt", "delay")}
+        ctrls.append(ControllerSpec(name=c["name"], type=t, dt=float(c["dt"]), options=options,
+                                    delay=int(c.get("delay", 0))))
     rob = None
     if "robustness" in data:
         r = data["robustness"]

@@ -109,6 +109,14 @@ SCHEMA = Section("A flexctrl design.", {
         "process_noise": Field("float", "lqg/lqi: torque disturbance covariance", "(N m)^2", default=1e-2, **_POS),
         "measurement_noise": Field("float", "lqg/lqi: sensor noise covariance", "unit^2", default=1e-6, **_POS),
         "horizon": Field("int", "mpc/nmpc: prediction horizon (steps)", default=20, minimum=1),
+        "delay": Field("int", "computation delay: u[k] is applied this many samples after y[k] is sampled (0: the "
+                       "idealisation of no delay, 1: what a real-time loop usually has); used by the closed-loop run "
+                       "and by every stability interval and sweep of this controller", "samples", default=0,
+                       minimum=0),
+        "anti_windup": Field("bool", "lqi: back-calculation anti-windup of the integrators when the torque limit "
+                             "clips the command (default true; the observer always sees the applied torque)"),
+        "preview": Field("bool", "mpc: use the manoeuvre's reference over the horizon, so the MPC does not lag a "
+                         "reference it knows (default true)"),
         "shaper": Field("str", "input shaper on the reference, designed from the closed-loop modes",
                         default="none", choices=("none", "zv", "zvd", "zvdd", "ei", "ei2", "ei3")),
         "shaper_max_damping": Field("float", "shape only closed-loop modes with damping ratio below this", "-",

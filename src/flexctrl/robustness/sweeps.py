@@ -320,7 +320,9 @@ def _canon(obj):
         return {"__type__": "LinearController", "name": obj.name, "dt": _canon(obj.dt),
                 "sensors": list(obj.sensors), "n_joints": obj.n_joints,
                 **{k: _canon(getattr(obj, k)) for k in ("Ac", "Bc", "Cc", "Dc", "y0", "r0", "u0")},
-                "xc0": _canon(obj.xc0)}
+                "xc0": _canon(obj.xc0),
+                # saturation behaviour (simulated rows): only when set, so older identities still match
+                **{k: _canon(getattr(obj, k)) for k in ("torque_limit", "Baw") if getattr(obj, k) is not None}}
     if dataclasses.is_dataclass(obj) and not isinstance(obj, type):
         return {"__type__": type(obj).__name__,
                 **{f.name: _canon(getattr(obj, f.name)) for f in dataclasses.fields(obj)}}
