@@ -6,6 +6,12 @@ Controller (:class:`~flexctrl.controllers.base.LinearController`): xc+ = Ac xc +
 u = Cc xc + Dc_y y_s + Dc_r r. Eliminating u gives the closed loop on [x; xc] with inputs r (the
 joint references) and outputs the plant's outputs and the torques, all in deviation variables: its
 eigenvalues (z-plane, |z| < 1 stable) are what stability intervals are about.
+
+Computation delay (DESIGN 4.1): y[k] is sampled and u[k] computed at t_k; with ``delay = d`` the
+plant receives u[k] at t_(k+d) (d whole samples, :func:`delay_augmented`); ``delay = 0`` is the
+idealisation of an instantaneous controller. Every function here and in the robustness tools takes
+``delay`` and applies it to the sampled plant before the loop is closed, so the analysis of an
+uncompensated controller with a delay is exact.
 """
 
 from __future__ import annotations
@@ -68,8 +74,11 @@ def check_delay(delay) -> int:
     return int(delay)
 
 
-def closed_loop_matrix(controller: LinearController, Ad: np.ndarray, Bd: np.ndarray, Cs: np.ndarray) -> np.ndarray:
-    """The closed-loop state matrix on [x; xc] (the fast path of the robustness sweeps)."""
+def closed_loop_matrix(controller: LinearController, Ad: np.ndarray, Bd: np.ndarray, Cs: np.ndarray, *,
+                       delay: int = 0) -> np.ndarray:
+    """The closed-loop state matrix on [x; b_1..b_d; xc] of the sampled plant (Ad, Bd, Cs) (sensor rows
+    Cs) with ``delay`` samples of computation delay (the fast path of the robustness sweeps)."""
+    Ad, Bd, Cs = delay_augmented(np.asarray(Ad), np.asarray(Bd), np.asarray(Cs), delay)
     ny = Cs.shape[0]
     Bcy, Dcy = controller.Bc[:, :ny], controller.Dc[:, :ny]
     top = np.hstack([Ad + Bd @ Dcy @ Cs, Bd @ controller.Cc])
@@ -77,7 +86,7 @@ def closed_loop_matrix(controller: LinearController, Ad: np.ndarray, Bd: np.ndar
     return np.vstack([top, bottom])
 
 
-def closed_loop(controller: LinearController, plant: CoupledModel) -> control.StateSpace:
+def closed_loop(controller: LinearController, plant: CoupledModel, *, delay: int = 0) -> control.StateSpace:
     """Sampled linear closed loop of ``controller`` on ``plant`` (see module docstring).
 
     Parameters
@@ -86,13 +95,18 @@ def closed_loop(controller: LinearController, plant: CoupledModel) -> control.St
         A linear flexctrl controller (joint PD, LQR/LQI/LQG), sample period ``dt``.
     plant : CoupledModel
         The (truth) plant; its outputs must include ``controller.sensors``.
+    delay : int
+        Whole samples of computation delay between sampling y[k] and applying u[k] (>= 0).
 
     Returns
     -------
     control.StateSpace
-        Discrete (dt = controller.dt); states: the plant's, then ``xc<i>``; inputs ``r<i>``
-        [rad]; outputs: the plant's outputs, then ``tau<i>`` [N m] (deviation variables).
+        Discrete (dt = controller.dt); states: the plant's, then the delay buffers
+        ``u_delay<j>_<i>`` (torque i computed j samples ago), then ``xc<i>``; inputs ``r<i>``
+        [rad]; outputs: the plant's outputs, then ``tau<i>`` [N m], the torques the controller
+        commands now (applied ``delay`` samples later) (deviation variables).
     """
+    d_samples = check_delay(delay)
     if not isinstance(controller, LinearController):
         raise ParameterError(
             f"closed_loop needs a linear controller (joint PD, LQR/LQI/LQG), got {type(controller).__name__}"
@@ -104,7 +118,7 @@ def closed_loop(controller: LinearController, plant: CoupledModel) -> control.St
         raise ParameterError(f"controller drives {controller.n_joints} joints, the plant has {ss.ninputs}")
     rows = sensor_rows(ss, controller.sensors)
     d = control.c2d(ss, controller.dt, method="zoh")
-    Ad, Bd, C = np.asarray(d.A), np.asarray(d.B), np.asarray(ss.C)
+    Ad, Bd, C = delay_augmented(np.asarray(d.A), np.asarray(d.B), np.asarray(ss.C), d_samples)
     Cs = C[rows]
     ny = len(rows)
     A = closed_loop_matrix(controller, Ad, Bd, Cs)
@@ -114,21 +128,24 @@ def closed_loop(controller: LinearController, plant: CoupledModel) -> control.St
     Cu = np.hstack([Dcy @ Cs, controller.Cc])
     Cout = np.vstack([np.hstack([C, np.zeros((C.shape[0], controller.Ac.shape[0]))]), Cu])
     Dout = np.vstack([np.zeros((C.shape[0], controller.n_joints)), Dcr])
-    states = list(ss.state_labels) + [f"xc{i}" for i in range(controller.Ac.shape[0])]
+    buffers = [f"u_delay{j}_{i + 1}" for j in range(1, d_samples + 1) for i in range(controller.n_joints)]
+    states = list(ss.state_labels) + buffers + [f"xc{i}" for i in range(controller.Ac.shape[0])]
     return control.ss(A, B, Cout, Dout, controller.dt, states=states,
                       inputs=[f"r{i + 1}" for i in range(controller.n_joints)],
                       outputs=list(ss.output_labels) + [f"tau{i + 1}" for i in range(controller.n_joints)],
                       name="closed_loop")
 
 
-def closed_loop_modes(controller: LinearController, plant: CoupledModel, *, min_frequency: float = 1e-3):
+def closed_loop_modes(controller: LinearController, plant: CoupledModel, *, min_frequency: float = 1e-3,
+                      delay: int = 0):
     """Natural frequencies [rad/s] and damping ratios of the closed loop's oscillatory poles.
 
     Each z-plane pole maps to s = ln(z) / dt; complex pairs with |Im s| > ``min_frequency`` give
     (omega_n = |s|, zeta = -Re s / |s|), one per pair, ascending in omega_n. These are what input
-    shapers are designed from (the closed-loop modes of the feedback loop they shape).
+    shapers are designed from (the closed-loop modes of the feedback loop they shape). ``delay``:
+    samples of computation delay, as in :func:`closed_loop`.
     """
-    z = closed_loop(controller, plant).poles()
+    z = closed_loop(controller, plant, delay=delay).poles()
     s = np.log(z.astype(complex)) / controller.dt
     s = s[s.imag > min_frequency]
     wn = np.abs(s)

@@ -20,18 +20,22 @@ from scipy.linalg.lapack import dgeev as _dgeev
 from ..controllers.base import LinearController
 from ..simulation import metrics as run_metrics
 from ..simulation import simulate
+from .closed_loop import check_delay, delay_augmented
 from .truth import TruthPlants
 
 __all__ = ["evaluate_sample", "loop_at_input", "loop_margins"]
 
 
-def loop_at_input(controller: LinearController, Ad, Bd, Cs, i: int) -> control.StateSpace:
+def loop_at_input(controller: LinearController, Ad, Bd, Cs, i: int, *, delay: int = 0) -> control.StateSpace:
     """Loop transfer L_i(z) broken at actuator i (negative-feedback convention), others closed.
 
     A signal v injected at actuator i returns as the controller's command w_i; L_i = -w_i / v,
     so the loop is stable iff the Nyquist plot of L_i does not encircle -1 (with the other loops
-    closed), and :func:`loop_margins` (L_i) are the classical margins of that loop.
+    closed), and :func:`loop_margins` (L_i) are the classical margins of that loop. With
+    ``delay`` samples of computation delay the loop runs through the delay buffers too (the
+    break is at the controller's output, before the delay, so L_i contains it).
     """
+    Ad, Bd, Cs = delay_augmented(np.asarray(Ad), np.asarray(Bd), np.asarray(Cs), delay)
     n = controller.n_joints
     ny = Cs.shape[0]
     Bcy, Dcy = controller.Bc[:, :ny], controller.Dc[:, :ny]
@@ -187,13 +191,13 @@ def _eigvals(A: np.ndarray) -> np.ndarray:
     return wr + 1j * wi
 
 
-def _eigen_part(controller: LinearController, plants: TruthPlants, stiffness: dict):
-    """Stability columns of a row, plus the poles and the matrices the other parts reuse."""
+def _eigen_part(controller: LinearController, plants: TruthPlants, stiffness: dict, delay: int = 0):
+    """Stability columns of a row, plus the poles and the (delay-augmented) matrices the other parts reuse."""
     # the ZOH model in the plant's internal coordinates: similar to (Ad, Bd, C), so the same
     # closed-loop eigenvalues and loop transfer functions (margins), without transforming back
     Ad, Bd, C = plants.discrete_similar(stiffness, controller.dt)
     rows = [plants.output_names.index(s) for s in controller.sensors]
-    Cs = C[rows]
+    Ad, Bd, Cs = delay_augmented(Ad, Bd, C[rows], delay)
     z = _eigvals(_loop_matrix(controller, Ad, Bd, Cs))
     rho = float(np.max(np.abs(z)))
     with np.errstate(divide="ignore"):  # a pole at z = 0 (deadbeat) is s = -inf: infinitely damped
@@ -201,11 +205,13 @@ def _eigen_part(controller: LinearController, plants: TruthPlants, stiffness: di
     osc = s[np.abs(s.imag) > 1e-6]
     row = {f"sigma{j + 1}": float(v) for j, v in sorted(stiffness.items())}
     row.update(stable=bool(rho < 1.0), spectral_radius=rho, spectral_abscissa=float(np.max(s.real)),
-               least_damping=float(np.min(-osc.real / np.abs(osc))) if osc.size else math.inf)
+               least_damping=float(np.min(-osc.real / np.abs(osc))) if osc.size else math.inf, delay=int(delay))
     return row, z, Ad, Bd, Cs
 
 
-def _other_parts(controller, plants, stiffness, row, Ad, Bd, Cs, *, margins, maneuver, t_final, torque_limit):
+def _other_parts(controller, plants, stiffness, row, Ad, Bd, Cs, *, margins, maneuver, t_final, torque_limit,
+                 delay=0):
+    # (Ad, Bd, Cs) come from _eigen_part, already augmented with the delay buffers
     n = controller.n_joints
     if margins:
         if row["stable"]:
@@ -218,8 +224,9 @@ def _other_parts(controller, plants, stiffness, row, Ad, Bd, Cs, *, margins, man
         keys = [f"settling_time{i + 1}" for i in range(n)] + ["residual_vibration", "tip_error_rms"] + \
                [f"peak_torque{i + 1}" for i in range(n)]
         if row["stable"]:
+            # the delay reaches simulate only when there is one (simulate's delay option is newer)
             res = simulate(controller, plants.plant(stiffness), t_final=t_final or 3 * maneuver.duration + 1.0,
-                           reference=maneuver, torque_limit=torque_limit)
+                           reference=maneuver, torque_limit=torque_limit, **({"delay": delay} if delay else {}))
             m = run_metrics(res, goal=maneuver.goal, t_move=maneuver.duration)
             vals = list(m.settling_time) + [m.residual_vibration, m.tip_error_rms] + list(m.peak_torque)
             row.update(dict(zip(keys, (float(v) for v in vals))))
@@ -229,13 +236,17 @@ def _other_parts(controller, plants, stiffness, row, Ad, Bd, Cs, *, margins, man
 
 
 def evaluate_sample(controller: LinearController, plants: TruthPlants, stiffness: dict, *, margins: bool = True,
-                    maneuver=None, t_final: float | None = None, torque_limit=None) -> dict:
+                    maneuver=None, t_final: float | None = None, torque_limit=None, delay: int = 0) -> dict:
     """Measure ``controller`` on the truth plant with joint stiffnesses ``stiffness`` {joint: sigma}.
+
+    ``delay``: whole samples of computation delay between sampling y[k] and applying u[k] (>= 0;
+    :func:`~flexctrl.robustness.closed_loop.delay_augmented`); it enters the eigenvalues, the
+    loops broken at each input (margins) and the simulation.
 
     Returns
     -------
     dict
-        ``sigma<j>`` [N m/rad] for each given joint; ``stable`` (bool); ``spectral_radius`` [-];
+        ``sigma<j>`` [N m/rad] for each given joint; ``delay`` [samples]; ``stable`` (bool); ``spectral_radius`` [-];
         ``spectral_abscissa`` [1/s] (max Re of ln(z)/dt); ``least_damping`` [-] (min damping ratio
         of the oscillatory poles); if ``margins`` and stable, ``gain_margin_db<i>``,
         ``phase_margin_deg<i>`` and ``disk_margin<i>`` per actuator loop (NaN when unstable); if
@@ -243,6 +254,7 @@ def evaluate_sample(controller: LinearController, plants: TruthPlants, stiffness
         ``peak_torque<i>`` [N m], ``tip_error_rms`` [m] from a run of ``t_final`` seconds on the
         linear truth plant.
     """
-    row, _, Ad, Bd, Cs = _eigen_part(controller, plants, stiffness)
+    d = check_delay(delay)
+    row, _, Ad, Bd, Cs = _eigen_part(controller, plants, stiffness, d)
     return _other_parts(controller, plants, stiffness, row, Ad, Bd, Cs, margins=margins, maneuver=maneuver,
-                        t_final=t_final, torque_limit=torque_limit)
+                        t_final=t_final, torque_limit=torque_limit, delay=d)

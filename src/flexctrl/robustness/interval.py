@@ -19,18 +19,21 @@ import numpy as np
 
 from ..controllers.base import LinearController
 from ..errors import ParameterError
+from .closed_loop import check_delay, delay_augmented
 from .truth import TruthPlants
 
 __all__ = ["StabilityInterval", "spectral_radius", "stability_interval"]
 
 
-def spectral_radius(controller: LinearController, plants: TruthPlants, stiffness: dict) -> float:
-    """Spectral radius of the sampled closed loop on the truth plant with ``stiffness`` {joint: sigma}."""
+def spectral_radius(controller: LinearController, plants: TruthPlants, stiffness: dict, *, delay: int = 0) -> float:
+    """Spectral radius of the sampled closed loop on the truth plant with ``stiffness`` {joint: sigma}
+    and ``delay`` samples of computation delay."""
     from .evaluate import _eigvals, _loop_matrix  # the sweeps' fast path (same numbers, less overhead)
 
     Ad, Bd, C = plants.discrete_similar(stiffness, controller.dt)  # similar: same eigenvalues
     rows = [plants.output_names.index(s) for s in controller.sensors]
-    return float(np.max(np.abs(_eigvals(_loop_matrix(controller, Ad, Bd, C[rows])))))
+    Ad, Bd, Cs = delay_augmented(Ad, Bd, C[rows], check_delay(delay))
+    return float(np.max(np.abs(_eigvals(_loop_matrix(controller, Ad, Bd, Cs)))))
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -55,6 +58,9 @@ class StabilityInterval:
         Relative width of the final brackets.
     nominal_spectral_radius : float
         rho(sigma_0) of the closed loop at the nominal stiffness.
+    delay : int
+        Samples of computation delay in the analysed loop (y[k] sampled, u[k] applied ``delay``
+        periods later).
     """
 
     joint: int
@@ -66,6 +72,7 @@ class StabilityInterval:
     search_range: tuple
     rtol: float
     nominal_spectral_radius: float
+    delay: int = 0
 
     @property
     def bounded(self) -> tuple[bool, bool]:
@@ -91,7 +98,7 @@ def _bisect(f, stable_s: float, unstable_s: float, rtol: float):
 
 def stability_interval(controller: LinearController, arm, *, joint: int, n_modes_truth, configuration=None,
                        search_range=(1e-3, 1e3), growth: float = 2.0, rtol: float = 1e-6,
-                       lumping=None, plants: TruthPlants | None = None) -> StabilityInterval:
+                       lumping=None, plants: TruthPlants | None = None, delay: int = 0) -> StabilityInterval:
     """Stability interval in joint ``joint``'s stiffness of ``controller`` on truth plants of ``arm``.
 
     Parameters
@@ -115,6 +122,9 @@ def stability_interval(controller: LinearController, arm, *, joint: int, n_modes
         Relative width of each end's final bracket.
     plants : TruthPlants, optional
         Reuse a factory (e.g. inside a sweep).
+    delay : int
+        Whole samples of computation delay between sampling y[k] and applying u[k] (>= 0; 0 is
+        the idealisation of an instantaneous controller).
 
     Returns
     -------
@@ -127,6 +137,7 @@ def stability_interval(controller: LinearController, arm, *, joint: int, n_modes
     """
     if not isinstance(controller, LinearController):
         raise ParameterError(f"controller must be a linear controller, got {type(controller).__name__}")
+    delay = check_delay(delay)
     n = arm.n_links
     if isinstance(joint, bool) or not isinstance(joint, (int, np.integer)) or not 0 <= joint < n:
         raise ParameterError(f"joint must be an index in [0, {n - 1}], got {joint!r}")
@@ -151,12 +162,13 @@ def stability_interval(controller: LinearController, arm, *, joint: int, n_modes
         raise ParameterError(f"the truth plant has no output(s) {missing}")
 
     def stable(sigma):
-        return spectral_radius(controller, plants, {joint: sigma}) < 1.0
+        return spectral_radius(controller, plants, {joint: sigma}, delay=delay) < 1.0
 
-    rho0 = spectral_radius(controller, plants, {joint: s0})
+    rho0 = spectral_radius(controller, plants, {joint: s0}, delay=delay)
     if not rho0 < 1.0:
         raise ParameterError(
-            f"the closed loop is unstable at the nominal stiffness {s0:g} N m/rad (spectral radius {rho0:.6g}); "
+            f"the closed loop is unstable at the nominal stiffness {s0:g} N m/rad (spectral radius {rho0:.6g}"
+            f"{f', with a computation delay of {delay} samples' if delay else ''}); "
             "redesign the controller or check the truth model"
         )
     ends, evidence = [], []
@@ -183,4 +195,4 @@ def stability_interval(controller: LinearController, arm, *, joint: int, n_modes
             evidence.append((a, b))
     return StabilityInterval(joint=int(joint), nominal=s0, lower=ends[0], upper=ends[1], lower_evidence=evidence[0],
                              upper_evidence=evidence[1], search_range=(lo_f * s0, hi_f * s0), rtol=rtol,
-                             nominal_spectral_radius=rho0)
+                             nominal_spectral_radius=rho0, delay=delay)

@@ -208,7 +208,7 @@ def _wilson(k: int, n: int, z: float = 1.959963984540054) -> tuple[float, float]
     return (max(0.0, c - h), min(1.0, c + h))
 
 
-_NOT_METRICS = ("index", "seed", "stable")
+_NOT_METRICS = ("index", "seed", "stable", "delay")
 
 
 @dataclass(frozen=True, eq=False)

@@ -61,6 +61,7 @@ from ..modal.roots import wave_numbers
 from ..params import Arm, dimensionless_groups
 from ..maneuver import Maneuver
 from .evaluate import _eigen_part, _other_parts
+from .closed_loop import check_delay
 from .interval import stability_interval
 from .results import ResultsFile, SweepResult, _dumps
 from .truth import TruthPlants
@@ -312,6 +313,7 @@ class _Spec:
     shaper_modes: str
     seed: int | None
     parent_pid: int
+    delay: int = 0
 
 
 def _canon(obj):
@@ -439,9 +441,10 @@ def _evaluate_one(spec: _Spec, plants: TruthPlants, index: int, values) -> dict:
     if spec.seed is not None:
         row["seed"] = spec.seed
     if spec.controller is not None:
-        r, z, Ad, Bd, Cs = _eigen_part(spec.controller, plants, stiffness)
+        r, z, Ad, Bd, Cs = _eigen_part(spec.controller, plants, stiffness, spec.delay)
         r = _other_parts(spec.controller, plants, stiffness, r, Ad, Bd, Cs, margins=spec.margins,
-                         maneuver=spec.maneuver, t_final=spec.t_final, torque_limit=spec.torque_limit)
+                         maneuver=spec.maneuver, t_final=spec.t_final, torque_limit=spec.torque_limit,
+                         delay=spec.delay)
         row.update(r)
     else:
         z = None
@@ -577,7 +580,7 @@ def _shaper_specs(shapers, source, controller, plants: TruthPlants, base_spec: _
         raise ParameterError("shaper_modes='closed_loop' needs a controller; pass one or use 'plant' or 'link'")
     z, stable = None, True
     if source == "closed_loop":
-        r, z, *_ = _eigen_part(controller, plants, {})
+        r, z, *_ = _eigen_part(controller, plants, {}, base_spec.delay)
         stable = r["stable"]
         if not stable:
             raise ParameterError("the closed loop is unstable at the nominal stiffness: it has no closed-loop modes "
@@ -618,12 +621,16 @@ def _executor_slots(executor) -> int:
 
 def _run(*, kind, label, controller, arm, joints, stiffness, n_modes_truth, configuration, lumping, margins,
          maneuver, t_final, torque_limit, shapers, shaper_modes, seed, sample_desc, executor, results, quiet,
-         chunk_size, interval_range=None, interval_rtol=1e-6, grid_shape=None, _after_row=None) -> SweepResult:
+         chunk_size, delay=0, interval_range=None, interval_rtol=1e-6, grid_shape=None,
+         _after_row=None) -> SweepResult:
     if executor is not None and not callable(getattr(executor, "submit", None)):
         raise ParameterError(f"executor must have the concurrent.futures submit() interface (a ProcessPoolExecutor, "
                              f"a Dask client.get_executor()), or be None for serial, got {type(executor).__name__}")
     if chunk_size is not None:
         chunk_size = _check_count("chunk_size", chunk_size)
+    delay = check_delay(delay)
+    if delay and controller is None:
+        raise ParameterError("delay is a property of the feedback loop: it needs a controller; drop it")
     if maneuver is not None and not isinstance(maneuver, Maneuver):
         raise ParameterError(f"maneuver must be a flexctrl.simulation.Maneuver or None, got {type(maneuver).__name__}")
     if maneuver is not None and controller is None:
@@ -639,7 +646,7 @@ def _run(*, kind, label, controller, arm, joints, stiffness, n_modes_truth, conf
     spec = _Spec(plants_key=plants_key, arm=arm, n_modes_truth=n_modes_truth, configuration=cfg, lumping=lumping,
                  controller=controller, joints=tuple(joints), margins=bool(margins), maneuver=maneuver,
                  t_final=None if t_final is None else float(t_final), torque_limit=torque_limit, shapers=(),
-                 shaper_modes=shaper_modes, seed=seed, parent_pid=os.getpid())
+                 shaper_modes=shaper_modes, seed=seed, parent_pid=os.getpid(), delay=delay)
 
     with blas_threads(1):
         # the main process's own truth plants: validation, shaper mode matching, the interval
@@ -659,7 +666,8 @@ def _run(*, kind, label, controller, arm, joints, stiffness, n_modes_truth, conf
                 "controller": _canon(controller), "joints": list(joints), "margins": bool(margins),
                 "maneuver": _canon(maneuver), "t_final": _canon(spec.t_final), "torque_limit": _canon(torque_limit),
                 "shapers": _canon(spec.shapers), "shaper_modes": shaper_modes if spec.shapers else None,
-                "samples": sample_desc, "stiffness_sha256": hashlib.sha256(stiffness.tobytes()).hexdigest()}
+                "samples": sample_desc, "stiffness_sha256": hashlib.sha256(stiffness.tobytes()).hexdigest(),
+                "delay": delay}
         identity = _hash(desc)
 
         interval = None
@@ -669,7 +677,7 @@ def _run(*, kind, label, controller, arm, joints, stiffness, n_modes_truth, conf
             try:
                 interval = stability_interval(controller, arm, joint=joints[0], n_modes_truth=n_modes_truth,
                                               configuration=cfg, search_range=search, rtol=interval_rtol,
-                                              lumping=lumping, plants=plants)
+                                              lumping=lumping, plants=plants, delay=delay)
             except ParameterError as exc:
                 warnings.warn(f"no stability interval: {exc}", UserWarning, stacklevel=3)
 
@@ -792,6 +800,11 @@ _COMMON_DOC = """
     chunk_size : int, optional
         Samples per task (default 32 serial; with an executor 1..64 by sweep size). The results
         file is fsync-ed after every task.
+    delay : int
+        Whole samples of computation delay between sampling y[k] and applying u[k] (>= 0; DESIGN
+        4.1), in every row's eigenvalues, margins and simulation and in the interval; each row
+        records it (column ``delay``), and it is part of the results file's identity (a file
+        written with another delay is refused).
 """
 
 
@@ -799,7 +812,7 @@ def sweep_1d(controller: LinearController, arm: Arm, *, joint: int, stiffness_ra
              configuration=None, lumping=None, margins: bool = True, maneuver=None, t_final=None, torque_limit=None,
              shapers=None, shaper_modes: str = "closed_loop", interval: bool = True, interval_rtol: float = 1e-6,
              executor=None, results=None, quiet: bool = False, chunk_size: int | None = None,
-             _after_row=None) -> SweepResult:
+             delay: int = 0, _after_row=None) -> SweepResult:
     """Sweep joint ``joint``'s stiffness over a log-spaced range.
 
     Parameters
@@ -836,13 +849,13 @@ def sweep_1d(controller: LinearController, arm: Arm, *, joint: int, stiffness_ra
                 shaper_modes=shaper_modes, seed=None, sample_desc={"range": [lo, hi], "n_points": n_points},
                 executor=executor, results=results, quiet=quiet, chunk_size=chunk_size,
                 interval_range=(lo / s0, hi / s0) if interval else None, interval_rtol=interval_rtol,
-                _after_row=_after_row)
+                delay=delay, _after_row=_after_row)
 
 
 def sweep_2d(controller: LinearController, arm: Arm, *, joints=(0, 1), stiffness_ranges, n_points, n_modes_truth,
              configuration=None, lumping=None, margins: bool = False, maneuver=None, t_final=None,
              torque_limit=None, shapers=None, shaper_modes: str = "closed_loop", executor=None, results=None,
-             quiet: bool = False, chunk_size: int | None = None) -> SweepResult:
+             quiet: bool = False, chunk_size: int | None = None, delay: int = 0) -> SweepResult:
     """A stability map over two joints' stiffnesses (log-spaced grid).
 
     Parameters
@@ -886,13 +899,13 @@ def sweep_2d(controller: LinearController, arm: Arm, *, joints=(0, 1), stiffness
                 maneuver=maneuver, t_final=t_final, torque_limit=torque_limit, shapers=shapers,
                 shaper_modes=shaper_modes, seed=None,
                 sample_desc={"ranges": [list(ra), list(rb)], "n_points": [na, nb]}, executor=executor,
-                results=results, quiet=quiet, chunk_size=chunk_size, grid_shape=(na, nb))
+                results=results, quiet=quiet, chunk_size=chunk_size, grid_shape=(na, nb), delay=delay)
 
 
 def monte_carlo(controller: LinearController, arm: Arm, distributions: dict, *, n_samples: int, seed: int,
                 n_modes_truth, configuration=None, lumping=None, margins: bool = True, maneuver=None, t_final=None,
                 torque_limit=None, shapers=None, shaper_modes: str = "closed_loop", executor=None, results=None,
-                quiet: bool = False, chunk_size: int | None = None, _after_row=None) -> SweepResult:
+                quiet: bool = False, chunk_size: int | None = None, delay: int = 0, _after_row=None) -> SweepResult:
     """Monte Carlo over independent joint-stiffness distributions, seeded and reproducible.
 
     Parameters
@@ -934,13 +947,14 @@ def monte_carlo(controller: LinearController, arm: Arm, distributions: dict, *, 
                 shaper_modes=shaper_modes, seed=int(seed),
                 sample_desc={"distributions": {str(j): _canon(distributions[j]) for j in joints},
                              "n_samples": n_samples, "seed": int(seed)},
-                executor=executor, results=results, quiet=quiet, chunk_size=chunk_size, _after_row=_after_row)
+                executor=executor, results=results, quiet=quiet, chunk_size=chunk_size, delay=delay,
+                _after_row=_after_row)
 
 
 def shaper_sweep(shapers: dict, arm: Arm, *, joint: int, stiffness_range, n_points: int, n_modes_truth,
                  controller: LinearController | None = None, shaper_modes: str | None = None, configuration=None,
                  lumping=None, executor=None, results=None, quiet: bool = False,
-                 chunk_size: int | None = None) -> SweepResult:
+                 chunk_size: int | None = None, delay: int = 0) -> SweepResult:
     """Residual vibration of input shapers designed at the nominal modes, against joint stiffness.
 
     A shaper's insensitivity is a band of frequency; what a robustness study needs is that band
@@ -955,6 +969,8 @@ def shaper_sweep(shapers: dict, arm: Arm, *, joint: int, stiffness_range, n_poin
         Designed at the nominal modes (``design['omega']``, ``design['zeta']``).
     shaper_modes : {"closed_loop", "plant", "link"}, optional
         Default "closed_loop" with a controller, else "plant" (see :func:`sweep_1d`).
+    delay : int
+        Samples of computation delay of the controller's loop (needs a controller; see :func:`sweep_1d`).
 
     Returns
     -------
@@ -974,4 +990,4 @@ def shaper_sweep(shapers: dict, arm: Arm, *, joint: int, stiffness_range, n_poin
                 n_modes_truth=n_modes_truth, configuration=configuration, lumping=lumping, margins=False,
                 maneuver=None, t_final=None, torque_limit=None, shapers=shapers, shaper_modes=source, seed=None,
                 sample_desc={"range": [lo, hi], "n_points": n_points}, executor=executor, results=results,
-                quiet=quiet, chunk_size=chunk_size)
+                quiet=quiet, chunk_size=chunk_size, delay=delay)
