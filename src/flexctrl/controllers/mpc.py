@@ -20,6 +20,14 @@ and applies the first torque u0 + u_s + v_0. The terminal weight P defaults to t
 discrete algebraic Riccati equation (``control.dare``), so with no constraint active the first move
 *is* the LQR move u0 + u_s - K e_0 of ``control.dlqr`` with the same Q, R.
 
+Preview (``preview=True``, the default): when the reference is known over the horizon (a window
+r_0 .. r_N of the samples k .. k + N, as :func:`flexctrl.simulate` passes for a manoeuvre), every
+stage k has its own target (x_s,k, u_s,k) = (N_x, N_u)(r_k - r0), e_k = x_k - x_s,k and
+v_k = u_k - u0 - u_s,k. Since A x_s + B u_s = x_s at every steady state, the error dynamics become
+e_{k+1} = A e_k + B v_k + (x_s,k - x_s,k+1): the same QP with the known offsets in its vectors, so
+the MPC moves ahead of a reference it knows instead of lagging it. With a single reference (or a
+window whose rows are equal) it is exactly the problem above.
+
 Formulation and solver
 ----------------------
 The QP is condensed (e_k eliminated, E = Phi e_0 + Gamma V): its Hessian, constraint matrix and
@@ -327,7 +335,7 @@ class _Condensed:
     """Condensed QP data of one constraint configuration (built once, vectors filled per step)."""
 
     def __init__(self, *, A, B, Q, R, P, N, u_abs_offset, torque_limit, rate, soft, hard, slack,
-                 rho1, rho2, solver, solver_options, name):
+                 rho1, rho2, solver, solver_options, name, preview=False):
         # rho1, rho2: per soft output; NaN entries take the scaled defaults (see linear_mpc)
         n_x, n_u = B.shape
         self.N, self.n_x, self.n_u = N, n_x, n_u
@@ -347,6 +355,17 @@ class _Condensed:
         Hv = 2.0 * (Gam.T @ QG + np.kron(np.eye(N), R))
         Hv = 0.5 * (Hv + Hv.T)
         Gv = 2.0 * Gam.T @ QP_
+        self.preview = bool(preview)
+        if self.preview:
+            # a moving target: e_{k+1} = A e_k + B v_k + d_k, d_k = x_s,k - x_s,k+1, so
+            # E = Phi e_0 + Gam V + Gd D with Gd block lower-triangular in powers of A
+            Gd = np.zeros((N * n_x, N * n_x))
+            for k in range(N):
+                for j in range(k + 1):
+                    Gd[k * n_x:(k + 1) * n_x, j * n_x:(j + 1) * n_x] = powers[k - j]
+            QGd = np.vstack([Qb @ Gd[k * n_x:(k + 1) * n_x] for k, Qb in enumerate(Qbar_blocks)])
+            self.Gvd = 2.0 * Gam.T @ QGd        # gradient per unit of D
+            self.Gd = Gd
         # scale the objective to O(1): solver tolerances are absolute
         self.scale = 1.0 / float(np.max(np.diag(Hv)))
         nv = N * n_u
@@ -401,16 +420,23 @@ class _Condensed:
             rows.append(np.hstack([Gs, -Es]))    # y - s <= lim
             self.Psi_s = Cbar_s @ Phi
             self.Cs = Cs
+            if self.preview:
+                self.Psi_sd = Cbar_s @ self.Gd
         if nh:
             rows.append(np.hstack([Cbar_h @ Gam, np.zeros((N * nh, n_sl))]))
             self.Psi_h = Cbar_h @ Phi
             self.Ch = Ch
+            if self.preview:
+                self.Psi_hd = Cbar_h @ self.Gd
         Acon = np.vstack(rows) if rows else np.zeros((0, nz))
         self.Acon = Acon
         self.Gv = Gv
         self.Phi, self.Gam = Phi, Gam
         # exact unconstrained minimiser: V* = -Kfull e_0 (the scaling cancels)
         self.Kfull = np.linalg.solve(Hv, Gv)
+        if self.preview:
+            self.Kd = np.linalg.solve(Hv, self.Gvd)  # V* = -(Kfull e_0 + Kd D)
+            del self.Gd
         self.H = H * self.scale                     # the QP's (scaled) Hessian, kept for benchmarks
         self.qp = qp_solver(name, solver, self.H, Acon, nv, options=solver_options)
         m = Acon.shape[0]
@@ -421,8 +447,9 @@ class _Condensed:
         self.qp.lbx[nv:] = 0.0
         self.qp.ubx[nv:] = inf
         if self.n_rate:
-            self.qp.lba[:self.n_rate] = -np.tile(rate, N - 1)
-            self.qp.uba[:self.n_rate] = np.tile(rate, N - 1)
+            self._rate_rows = np.tile(rate, N - 1)
+            self.qp.lba[:self.n_rate] = -self._rate_rows
+            self.qp.uba[:self.n_rate] = self._rate_rows
         o = self.n_rate
         if ns:
             self.qp.uba[o:o + N * ns] = inf
@@ -447,36 +474,56 @@ class _Condensed:
             return d - self.rate, d + self.rate
         return np.full(self.n_u, -np.inf), np.full(self.n_u, np.inf)
 
-    def fill(self, e0, xs, us, u_prev, first=None):
-        """Fill the QP vectors for initial error e0, steady state (xs, us), last torque u_prev."""
+    def fill(self, e0, xs, us, u_prev, first=None, window=None):
+        """Fill the QP vectors for initial error e0, steady state (xs, us), last torque u_prev.
+
+        ``window``: None (the target is constant over the horizon) or (XS, US, D) of a previewed
+        reference: stage targets XS (N + 1, n_x) and US (N, n_u), D = (x_s,k - x_s,k+1) stacked.
+        """
         qp, N, nu, nv = self.qp, self.N, self.n_u, self.nv
-        np.multiply(self.Gv @ e0, self.scale, out=qp.g[:nv])
+        XS, US, D = (None, None, None) if window is None else window
+        g = self.Gv @ e0
+        if D is not None:
+            g += self.Gvd @ D
+        np.multiply(g, self.scale, out=qp.g[:nv])
         lbx, ubx = qp.lbx[:nv].reshape(N, nu), qp.ubx[:nv].reshape(N, nu)
         if self.torque_limit is None:
             lbx[:] = -np.inf
             ubx[:] = np.inf
         else:
-            base = self.u_abs_offset + us
+            base = self.u_abs_offset + (us if US is None else US)
             lbx[:] = -self.torque_limit - base
             ubx[:] = self.torque_limit - base
         lbx[0], ubx[0] = self.first_move_bounds(us, u_prev) if first is None else first
+        if self.n_rate:  # u_k - u_k-1 = v_k - v_k-1 + (u_s,k - u_s,k-1)
+            dus = 0.0 if US is None else (US[1:] - US[:-1]).ravel()
+            np.subtract(-self._rate_rows, dus, out=qp.lba[:self.n_rate])
+            np.subtract(self._rate_rows, dus, out=qp.uba[:self.n_rate])
         if self.ns:
             o, ns = self._o_soft, self.ns
-            off = (self.Psi_s @ e0).reshape(N, ns) + (self.Cs @ xs + self.soft_y0)
+            off = (self.Psi_s @ e0).reshape(N, ns)
+            if D is None:
+                off = off + (self.Cs @ xs + self.soft_y0)
+            else:
+                off = off + (self.Psi_sd @ D).reshape(N, ns) + (XS[1:] @ self.Cs.T + self.soft_y0)
             np.subtract(-self.soft_lim, off, out=qp.lba[o:o + N * ns].reshape(N, ns))
             np.subtract(self.soft_lim, off, out=qp.uba[o + N * ns:o + 2 * N * ns].reshape(N, ns))
         if self.nh:
             o, nh = self._o_hard, self.nh
-            off = (self.Psi_h @ e0).reshape(N, nh) + (self.Ch @ xs + self.hard_y0)
+            off = (self.Psi_h @ e0).reshape(N, nh)
+            if D is None:
+                off = off + (self.Ch @ xs + self.hard_y0)
+            else:
+                off = off + (self.Psi_hd @ D).reshape(N, nh) + (XS[1:] @ self.Ch.T + self.hard_y0)
             np.subtract(-self.hard_lim, off, out=qp.lba[o:o + N * nh].reshape(N, nh))
             np.subtract(self.hard_lim, off, out=qp.uba[o:o + N * nh].reshape(N, nh))
 
-    def unconstrained(self, e0):
-        """The exact unconstrained minimiser z* = (-Kfull e0, 0) and whether it is feasible."""
+    def unconstrained(self, e0, D=None):
+        """The exact unconstrained minimiser z* = (-(Kfull e0 + Kd D), 0) and whether it is feasible."""
         qp, nv = self.qp, self.nv
         z = np.zeros(self.nz)
         v = z[:nv]
-        np.negative(self.Kfull @ e0, out=v)
+        np.negative(self.Kfull @ e0 if D is None else self.Kfull @ e0 + self.Kd @ D, out=v)
         # the slacks (zero) always satisfy their bounds; only v and the rows need checking
         if not ((v >= qp.lbx[:nv]).all() and (v <= qp.ubx[:nv]).all()):
             return z, False
@@ -537,6 +584,9 @@ class LinearMPC:
         Steady-state maps (x_s, u_s) = (Nx, Nu) (r - r0), n_t = len(tracking).
     torque_limit, torque_rate_limit : numpy.ndarray or None
         |u_i| <= torque_limit_i [N m]; |u_i[k] - u_i[k-1]| <= torque_rate_limit_i dt [N m/s].
+    preview_steps : int
+        Samples of reference preview the MPC uses: ``horizon`` with preview, 0 without. When > 0,
+        ``step`` and ``solve`` accept a reference window of shape (preview_steps + 1, n_t).
     soft_limits, hard_limits : dict
         {output name: limit} on absolute outputs (soft with slack, or hard).
     soft_penalty : tuple of numpy.ndarray
@@ -585,6 +635,7 @@ class LinearMPC:
     _kf: Any = field(repr=False, default=None)
     _qp: Any = field(repr=False, default=None)
     _qp_soft: Any = field(repr=False, default=None)
+    preview_steps: int = 0
 
     # -- contract ---------------------------------------------------------------------------
     def start(self, y0, r0) -> MPCState:
@@ -603,11 +654,16 @@ class LinearMPC:
         return MPCState(x_hat=self._kf.initial(y0), u_prev=u_prev)
 
     def step(self, state: MPCState, y, r) -> ControllerStep:
-        """One sample: Kalman correction with ``y``, MPC solve for reference ``r``, prediction."""
+        """One sample: Kalman correction with ``y``, MPC solve for reference ``r``, prediction.
+
+        ``r``: the reference now, shape (n_t,), or with preview a window of the references at
+        samples k .. k + preview_steps, shape (m, n_t), 1 <= m <= preview_steps + 1 (a shorter
+        window is held at its last row).
+        """
         y = self._measurement(y)
-        r = self._reference(r)
+        r, window = self._window(r)
         x_post = self._kf.correct(state.x_hat, y)
-        sol = self._solve(x_post, r, state)
+        sol = self._solve(x_post, r, state, window)
         if sol.plan is not None:
             plan, age = sol.plan, 0
             z, lx, la = sol.z, sol.lam_x, sol.lam_a
@@ -701,8 +757,9 @@ class LinearMPC:
         ----------
         x : array_like, shape (n_x,)
             State estimate, deviation from ``model.x0`` (the ``model.ss`` state) [rad, m, rad/s, m/s].
-        r : array_like, shape (n_t,)
-            Reference of the tracked outputs (absolute) [rad or m].
+        r : array_like, shape (n_t,) or (m, n_t)
+            Reference of the tracked outputs (absolute) [rad or m], or with preview the window of
+            references at samples k .. k + m - 1 (m <= preview_steps + 1; held at its last row).
         u_prev : array_like, shape (n_joints,), optional
             Torque applied at the previous sample [N m] (for the rate limit); default: the
             steady-state torque of ``r``.
@@ -716,7 +773,7 @@ class LinearMPC:
         x = np.asarray(x, float)
         if x.shape != (self.Ad.shape[0],) or not np.all(np.isfinite(x)):
             raise ParameterError(f"x must be {self.Ad.shape[0]} finite state deviations, got shape {x.shape}")
-        r = self._reference(r)
+        r, window = self._window(r)
         if u_prev is None:
             u_prev = self.u0 + self.Nu @ (r - self.r0)
         u_prev = np.asarray(u_prev, float)
@@ -725,12 +782,17 @@ class LinearMPC:
         st = warm_start if warm_start is not None else MPCState(x_hat=x, u_prev=u_prev)
         st = MPCState(x_hat=x, u_prev=u_prev, plan=st.plan, plan_age=st.plan_age, z=st.z, lam_x=st.lam_x,
                       lam_a=st.lam_a)
-        return self._solve(x, r, st)
+        return self._solve(x, r, st, window)
 
-    def _solve(self, x, r, state: MPCState) -> MPCSolution:
+    def _solve(self, x, r, state: MPCState, window=None) -> MPCSolution:
         d = r - self.r0
         xs, us = self.Nx @ d, self.Nu @ d
         e0 = x - xs
+        stages = None
+        if window is not None:  # stage targets of the previewed reference
+            dW = window - self.r0
+            XS = dW @ self.Nx.T
+            stages = (XS, dW[:-1] @ self.Nu.T, (XS[:-1] - XS[1:]).ravel())
         u_prev = state.u_prev
         reasons = []
         cond = self._qp
@@ -743,12 +805,12 @@ class LinearMPC:
                 f"{self.torque_rate_limit[i]:.4g} N m/s"
             )
         else:
-            sol = self._run(cond, e0, xs, us, u_prev, state, first=(lo, hi))
+            sol = self._run(cond, e0, xs, us, u_prev, state, first=(lo, hi), stages=stages)
             if sol is not None and not isinstance(sol, str):
                 return sol
             reasons.append(sol)
             if self._qp_soft is not None:
-                sol2 = self._run(self._qp_soft, e0, xs, us, u_prev, state)
+                sol2 = self._run(self._qp_soft, e0, xs, us, u_prev, state, stages=stages)
                 if sol2 is not None and not isinstance(sol2, str):
                     return MPCSolution(u=sol2.u, plan=sol2.plan, status=f"{reasons[0]}; fallback: soft output limits",
                                        slack=sol2.slack, iterations=sol2.iterations, solver=sol2.solver)
@@ -756,15 +818,15 @@ class LinearMPC:
         # last resort: a closed-form move inside the actuator limits
         return self._fallback_move(e0, us, u_prev, state, "; ".join(reasons))
 
-    def _run(self, cond: _Condensed, e0, xs, us, u_prev, state: MPCState, first=None):
+    def _run(self, cond: _Condensed, e0, xs, us, u_prev, state: MPCState, first=None, stages=None):
         """Solve one condensed QP: an MPCSolution, or a string saying why not."""
-        cond.fill(e0, xs, us, u_prev, first)
+        cond.fill(e0, xs, us, u_prev, first, stages)
         qp = cond.qp
         it = 0
         used = self.solver
         z = None
         if self.shortcut:
-            z_unc, feasible = cond.unconstrained(e0)
+            z_unc, feasible = cond.unconstrained(e0, None if stages is None else stages[2])
             if feasible:
                 z, lam_x, lam_a, used = z_unc, np.zeros(cond.nz), np.zeros(cond.m), "unconstrained"
         if z is None:
@@ -779,7 +841,7 @@ class LinearMPC:
             if not ok:
                 return f"QP failed ({why})"
             z, lam_x, lam_a = qp.x.copy(), qp.lam_x.copy(), qp.lam_a.copy()
-        plan = z[:cond.nv].reshape(cond.N, cond.n_u) + (self.u0 + us)
+        plan = z[:cond.nv].reshape(cond.N, cond.n_u) + (self.u0 + (us if stages is None else stages[1]))
         u = plan[0].copy()
         if used != "unconstrained":  # (the shortcut's plan was checked against every bound exactly)
             lim = self.torque_limit
@@ -814,6 +876,25 @@ class LinearMPC:
     def _reference(self, r):
         return check_reference(r, self.tracking)
 
+    def _window(self, r):
+        """(reference now, window (N + 1, n_t) or None): None when the target does not move."""
+        a = np.asarray(r, float) if not isinstance(r, np.ndarray) else r
+        if a.ndim <= 1 or a.shape[0] == 1:
+            return self._reference(a[0] if a.ndim == 2 else a), None
+        nt, N = len(self.tracking), self.horizon
+        if self.preview_steps == 0:
+            raise ParameterError(f"this MPC was built with preview=False: pass the reference now ({nt} values), "
+                                 f"not a window of shape {a.shape}, or build it with preview=True")
+        if a.ndim != 2 or a.shape[1] != nt or a.shape[0] > N + 1 or not np.all(np.isfinite(a)):
+            raise ParameterError(f"reference window must be finite with shape (m, {nt}), 1 <= m <= "
+                                 f"{N + 1} (samples k .. k + {N} of {list(self.tracking)}), got shape {a.shape}")
+        if (a == a[0]).all():
+            return a[0].copy(), None
+        W = np.empty((N + 1, nt))
+        W[:a.shape[0]] = a
+        W[a.shape[0]:] = a[-1]
+        return W[0].copy(), W
+
 def _default_sensors(n: int) -> tuple[str, ...]:
     """Hub encoders and joint strain gauges. No hub tachometers on purpose: feeding the hub rate back
     at dt = 0.01 s destabilises the hub-on-spring modes a 2-mode design model does not contain
@@ -843,7 +924,7 @@ def linear_mpc(model: CoupledModel, *, dt: float, horizon: int, Q, R, P=None, to
                torque_rate_limit=None, soft_limits=None, hard_limits=None, soft_penalty=None,
                slack: str = "horizon", sensors=None, observer=None, tracking="joints", solver: str = "auto",
                solver_options: dict | None = None, fallback: str = "lqr", shortcut: bool = True,
-               initial_torque=None) -> LinearMPC:
+               initial_torque=None, preview: bool = True) -> LinearMPC:
     """Linear MPC on the ZOH-discretised coupled model (see the module docstring for the problem).
 
     Parameters
@@ -909,6 +990,10 @@ def linear_mpc(model: CoupledModel, *, dt: float, horizon: int, Q, R, P=None, to
     initial_torque : array_like, optional
         Torque applied before the first sample [N m] (the rate limit's first reference); default:
         the steady-state torque of the first reference.
+    preview : bool
+        Use the reference over the horizon when it is given (module docstring);
+        ``preview_steps = horizon`` if True, 0 if False. The small-signal loop
+        (:meth:`LinearMPC.unconstrained_controller`) does not depend on it.
 
     Returns
     -------
@@ -1006,9 +1091,11 @@ def linear_mpc(model: CoupledModel, *, dt: float, horizon: int, Q, R, P=None, to
         raise ParameterError("sensors must name at least one model output, e.g. ('theta1',)")
     kf = _kalman_filter(Ad, Bd, ss, sensors, model.y0, observer)
 
+    if not isinstance(preview, (bool, np.bool_)):
+        raise ParameterError(f"preview must be True or False, got {preview!r}")
     common = dict(A=Ad, B=Bd, Q=Qm, R=Rm, P=Pm, N=N, u_abs_offset=u0, torque_limit=tl,
                   rate=None if rl is None else rl * dt, soft=soft, slack=slack, rho1=rho1, rho2=rho2,
-                  solver=solver, solver_options=solver_options)
+                  solver=solver, solver_options=solver_options, preview=bool(preview))
     qp = _Condensed(hard=hard, name="linear_mpc_qp", **common)
     qp_soft = None
     if hard[0]:
@@ -1023,11 +1110,12 @@ def linear_mpc(model: CoupledModel, *, dt: float, horizon: int, Q, R, P=None, to
                              **common2)
     info = dict(K=K.tolist(), P_is_dare=P is None, horizon=N, solver=solver, slack=slack,
                 closed_loop_poles=np.linalg.eigvals(Ad - Bd @ K).tolist(),
-                observer_poles=kf.poles.tolist(), n_variables=qp.nz, n_constraints=qp.m)
+                observer_poles=kf.poles.tolist(), n_variables=qp.nz, n_constraints=qp.m, preview=bool(preview))
     return LinearMPC(
         name="linear MPC", dt=dt, sensors=sensors, n_joints=n, horizon=N, tracking=track, Ad=Ad, Bd=Bd, Q=Qm, R=Rm,
         P=Pm, K=K, Nx=Nx, Nu=Nu, torque_limit=tl, torque_rate_limit=rl,
         soft_limits=dict(zip(soft[0], soft[2].tolist())), hard_limits=dict(zip(hard[0], hard[2].tolist())),
         soft_penalty=(qp.rho1, qp.rho2), solver=solver, fallback=fallback, shortcut=bool(shortcut), initial_torque=it,
         model=model, r0=r0, u0=u0, y0=kf.y0, info=info, _kf=kf, _qp=qp, _qp_soft=qp_soft,
+        preview_steps=N if preview else 0,
     )
