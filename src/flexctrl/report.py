@@ -131,7 +131,8 @@ def _executor(rb):
     return client.get_executor(), close
 
 
-def _robustness_studies(design: Design, controllers: dict, out: Path, files: dict, md: list, say) -> list:
+def _robustness_studies(design: Design, controllers: dict, out: Path, files: dict, md: list, say,
+                        delay_of: dict) -> list:
     """Sweep or Monte Carlo of each controller; rows go to a resumable results file as they finish."""
     from .robustness import plots as rplots
     from .robustness.sweeps import LogNormal, Uniform, monte_carlo, sweep_1d
@@ -147,7 +148,7 @@ def _robustness_studies(design: Design, controllers: dict, out: Path, files: dic
             slug = "".join(ch if ch.isalnum() else "_" for ch in name.lower())
             common = dict(n_modes_truth=design.truth_modes, configuration=design.configuration,
                           lumping=design.lumping, margins=False, executor=executor,
-                          results=out / f"robustness_{slug}.jsonl", quiet=not rb.progress)
+                          results=out / f"robustness_{slug}.jsonl", quiet=not rb.progress, delay=delay_of[name])
             if rb.simulate:
                 common.update(maneuver=design.maneuver, t_final=design.t_final, torque_limit=design.torque_limit)
             say(f"  {rb.kind} of {name} ...")
@@ -163,7 +164,8 @@ def _robustness_studies(design: Design, controllers: dict, out: Path, files: dic
             res.to_csv(csv_path)
             summ = res.summary()
             studies.append(dict(controller=name, kind=rb.kind, n_samples=res.n_samples,
-                                n_computed=res.n_computed, n_resumed=res.n_resumed, summary=_jsonable(summ)))
+                                n_computed=res.n_computed, n_resumed=res.n_resumed, delay=delay_of[name],
+                                summary=_jsonable(summ)))
             if rb.kind == "sweep":
                 files[f"robustness_{slug}.png"] = _png(rplots.plot_metrics(res, title=name))
             else:
@@ -269,6 +271,7 @@ def run_design(design: Design, out: Path, *, quiet: bool = True, log=print) -> d
             man = design.maneuver
             results, rows, ctrl_summary = {}, [], []
             controllers = {}   # the feedback loops the robustness study analyses, each once
+            delay_of = {}      # loop label -> samples of computation delay of that loop
             loop_of, shared = {}, {}  # feedback-law key -> its label; label -> entries sharing it
             for spec in design.controllers:
                 say(f"controller {spec.name} ...")
@@ -276,7 +279,7 @@ def run_design(design: Design, out: Path, *, quiet: bool = True, log=print) -> d
                 if spec.type in ("pd", "lqg", "lqi", "mpc"):
                     # a shaper filters the reference: it leaves the loop (and its robustness) unchanged
                     law = {k: v for k, v in spec.options.items() if not k.startswith("shaper")}
-                    key = json.dumps([spec.type, spec.dt, _jsonable(law)], sort_keys=True)
+                    key = json.dumps([spec.type, spec.dt, spec.delay, _jsonable(law)], sort_keys=True)
                     if key in loop_of:
                         shared[loop_of[key]].append(spec.name)
                     else:
@@ -284,13 +287,14 @@ def run_design(design: Design, out: Path, *, quiet: bool = True, log=print) -> d
                         label = f"{spec.name} (unconstrained)" if spec.type == "mpc" else spec.name
                         loop_of[key], shared[label] = label, []
                         controllers[label] = ctl.unconstrained_controller() if spec.type == "mpc" else ctl
+                        delay_of[label] = spec.delay
                 shaper = None
                 linear = spec.type in ("pd", "lqg", "lqi")
                 if spec.options.get("shaper", "none") != "none" and not linear:
                     raise ParameterError(f"controllers: {spec.name}: shapers are designed from a linear "
                                          "controller's closed-loop modes; remove 'shaper' from this MPC entry")
                 if spec.options.get("shaper", "none") != "none":
-                    wn, zeta = closed_loop_modes(ctl, design_model)
+                    wn, zeta = closed_loop_modes(ctl, design_model, delay=spec.delay)
                     sel = zeta < spec.options["shaper_max_damping"]
                     if not np.any(sel):
                         raise ParameterError(f"controllers: {spec.name}: no closed-loop mode is lighter than "
@@ -298,7 +302,7 @@ def run_design(design: Design, out: Path, *, quiet: bool = True, log=print) -> d
                     shaper = input_shaper(spec.options["shaper"], omega=list(wn[sel]), zeta=list(zeta[sel]))
                 t_final = design.t_final + (shaper.duration if shaper else 0.0)
                 res = simulate(ctl, truth, t_final=t_final, reference=man, shaper=shaper,
-                               torque_limit=design.torque_limit)
+                               torque_limit=design.torque_limit, **({"delay": spec.delay} if spec.delay else {}))
                 m = metrics(res, goal=man.goal, t_move=man.duration + (shaper.duration if shaper else 0.0))
                 results[spec.name] = res
                 slug = "".join(ch if ch.isalnum() else "_" for ch in spec.name.lower())
@@ -337,17 +341,21 @@ def run_design(design: Design, out: Path, *, quiet: bool = True, log=print) -> d
                 if rb.interval:
                     for name, ctl in controllers.items():
                         si = stability_interval(ctl, arm, joint=rb.joint, n_modes_truth=design.truth_modes,
-                                                search_range=(1e-3, 1e3), plants=plants)
+                                                search_range=(1e-3, 1e3), plants=plants, delay=delay_of[name])
                         lo = f"{si.lower:.7g}" if si.lower is not None else f"none above {si.search_range[0]:g}"
                         hi = f"{si.upper:.7g}" if si.upper is not None else f"none below {si.search_range[1]:g}"
-                        rob_rows.append([name, lo, f"{s0:g}", hi])
+                        rob_rows.append([name, str(si.delay), lo, f"{s0:g}", hi])
                         rob_summary.append(dict(controller=name, **_jsonable(si.as_dict())))
                     md += ["## Robustness against the joint stiffness", "",
                            f"Joint {rb.joint + 1}, nominal {s0:g} N m/rad; each controller designed once at the "
                            f"nominal and closed through its sensors on truth plants ({list(design.truth_modes)} modes "
                            "per link, new roots and modes at every stiffness). Stable interval (ends to 1e-6 "
                            "relative; 'none' = no end inside the searched 1e-3..1e3 x nominal):", "",
-                           _table(["controller", "lower [N m/rad]", "nominal", "upper [N m/rad]"], rob_rows), ""]
+                           _table(["controller", "delay [samples]", "lower [N m/rad]", "nominal", "upper [N m/rad]"],
+                                  rob_rows), "",
+                           "Convention: y[k] sampled and u[k] applied under a zero-order hold, with d samples of "
+                           "computation delay between them per controller (the delay column; 0 is the idealisation "
+                           "of an instantaneous controller, 1 what a real-time loop usually has).", ""]
                     same = [f"{', '.join(v)} {'shares' if len(v) == 1 else 'share'} the feedback loop of {k}"
                             for k, v in shared.items() if v]
                     if same:
@@ -359,7 +367,8 @@ def run_design(design: Design, out: Path, *, quiet: bool = True, log=print) -> d
                                "small-signal robustness; with a limit active the loop is nonlinear and only the "
                                "simulations above speak for it.", ""]
                 summary["robustness"] = dict(joint=rb.joint + 1, nominal=s0, intervals=rob_summary,
-                                             studies=_robustness_studies(design, controllers, out, files, md, say))
+                                             studies=_robustness_studies(design, controllers, out, files, md, say,
+                                                                         delay_of))
 
     summary["run_seconds"] = time.perf_counter() - t_start
     md += ["", f"_Generated by flexctrl in {summary['run_seconds']:.1f} s._", ""]

@@ -39,7 +39,12 @@ class DesignError(ParameterError):
 
 @dataclass(frozen=True, kw_only=True)
 class ControllerSpec:
-    """One ``[[controllers]]`` entry, validated (see docs/design-files.md for the keys)."""
+    """One ``[[controllers]]`` entry, validated (see docs/design-files.md for the keys).
+
+    ``delay`` [samples]: computation delay between sampling y[k] and applying u[k], used by the
+    closed-loop run and every interval and sweep of this controller; ``options`` holds the other
+    keys with their defaults (``anti_windup`` for lqi and ``preview`` for mpc default to true).
+    """
 
     name: str
     type: str
