@@ -167,3 +167,21 @@ def test_linear_mpc_with_a_tighter_limit_plans_within_it_and_predicts_with_it():
     out0 = mpc.step(mpc.start(np.zeros(len(mpc.sensors)), np.zeros(2)), np.zeros(len(mpc.sensors)),
                     np.array([0.5, -0.3]))
     assert abs(out0.u[0]) > 1.0
+
+
+def test_nonlinear_mpc_with_a_tighter_limit_plans_and_predicts_within_it():
+    from flexctrl.controllers.nmpc import nonlinear_mpc
+    from flexctrl.models.arm import arm_dynamics
+
+    dyn = arm_dynamics(two_link_arm(damping_ratio=0.01), n_modes=1)
+    nmpc = nonlinear_mpc(dyn, dt=0.01, horizon=10, Q={"theta1": 1e4, "theta2": 1e4}, R=1e-2, torque_limit=2.0,
+                         compile=False)
+    lim = nmpc.with_torque_limit([0.5, 3.0])
+    np.testing.assert_array_equal(lim.torque_limit, [0.5, 2.0])
+    y0 = np.zeros(len(lim.sensors))
+    st = lim.start(y0, np.zeros(2))
+    out = lim.step(st, y0, np.array([0.5, -0.3]))
+    assert abs(out.u[0]) == pytest.approx(0.5) and abs(out.u[1]) <= 2.0
+    # its estimator predicted with the torque it returned
+    _, est = lim.estimator.correct(st.estimator, y0)
+    np.testing.assert_allclose(lim.estimator.predict(est, out.u).x, out.state.estimator.x, atol=1e-12)

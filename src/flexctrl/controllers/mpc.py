@@ -878,7 +878,7 @@ class LinearMPC:
 
     def _window(self, r):
         """(reference now, window (N + 1, n_t) or None): None when the target does not move."""
-        a = np.asarray(r, float) if not isinstance(r, np.ndarray) else r
+        a = np.asarray(r, float)
         if a.ndim <= 1 or a.shape[0] == 1:
             return self._reference(a[0] if a.ndim == 2 else a), None
         nt, N = len(self.tracking), self.horizon
