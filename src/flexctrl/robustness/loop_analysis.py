@@ -96,36 +96,39 @@ def _continuous_poles(z, dt):
 
 
 def frequency_grid(poles_s, dt: float, *, n_log: int = 400, w_min: float | None = None) -> np.ndarray:
-    """Frequency grid [rad/s] on (0, pi/dt] that resolves every lightly damped pole.
+    """Frequency grid [rad/s] on [w_min, pi/dt] that resolves every lightly damped pole.
 
-    Rule: a log grid of ``n_log`` points from ``w_min`` (default: the smaller of 0.01 rad/s and a
-    tenth of the slowest pole's natural frequency) to Nyquist pi/dt, plus, around every pole
-    s = -zeta omega_n + j omega_d with omega_d > 0 and zeta < 0.3, the points
-    omega_d + (k + 1/2) h for |k + 1/2| <= 10 / 0.125, with h = 0.125 |Re s| (an eighth of the
-    resonance's half-power half-width zeta omega_n; |Re s| is floored at 1e-6 omega_n for
-    undamped poles). The response of a pole peaks at omega_d with half-width |Re s|; sampled
-    every h, the sampled peak is within 1 - 1/sqrt(1 + (h / 2 |Re s|)^2) = 0.2 % of the true one.
-    The half-step offset keeps the grid off an undamped pole itself.
+    Rule: a log grid of ``n_log`` points from ``w_min`` to Nyquist pi/dt, plus, around every pole
+    s = -zeta omega_n + j omega_d with omega_d > 0, omega_n >= w_min and zeta < 0.3, the points
+    omega_d + (k + 1/2) h, |k + 1/2| <= 80, with h = |Re s| / 8: an eighth of the resonance's
+    half-power half-width zeta omega_n, floored at 1e-6 omega_n for an undamped pole. A pole's
+    response 1 / (j omega - s) peaks at omega_d with half-width |Re s|; sampled every h, the
+    sampled peak is within 1 - 1 / sqrt(1 + (h / 2 |Re s|)^2) = 0.2 % of the true one. The
+    half-step offset keeps the grid off an undamped pole itself.
 
     Parameters
     ----------
     poles_s : array_like of complex
-        Continuous-equivalent poles s = ln z / dt [1/s] (open and closed loop).
+        Continuous-equivalent poles s = ln z / dt [1/s] (open and closed loop; -inf entries, the
+        images of z = 0, are ignored).
     dt : float
         Sample period [s].
+    w_min : float, optional
+        Lowest frequency [rad/s]; default the smaller of 0.01 rad/s and a tenth of the slowest
+        pole's natural frequency above 1e-4 rad/s (poles below that are rigid-body or integrator
+        poles at z = 1, moved off it only by rounding).
     """
     nyq = math.pi / dt
     s = np.asarray(poles_s, complex).ravel()
     s = s[np.isfinite(s)]
     wn = np.abs(s)
     if w_min is None:
-        slow = wn[wn > 1e-9]
+        slow = wn[wn > 1e-4]
         w_min = min(1e-2, 0.1 * float(slow.min())) if slow.size else 1e-2
     parts = [np.geomspace(w_min, nyq, n_log), [nyq]]
     offsets = (np.arange(-_SPAN / _STEP, _SPAN / _STEP) + 0.5) * _STEP
-    for p in s[(s.imag > 0) & (wn > 0)]:
-        zeta = -p.real / abs(p)
-        if zeta < LIGHT_DAMPING:
+    for p in s[(s.imag > 0) & (wn >= w_min)]:
+        if -p.real / abs(p) < LIGHT_DAMPING:
             h = max(abs(p.real), 1e-6 * abs(p))
             parts.append(p.imag + offsets * h)
     w = np.concatenate(parts)
