@@ -420,32 +420,58 @@ def _siso_margins(sys: control.StateSpace, w: np.ndarray, dt: float) -> dict:
             "pm": pm[0], "w_c": pm[1]}
 
 
-def _peak(fun, w):
-    """max over omega of fun (vectorised, >= 0), refined by bounded Brent around the grid maximum."""
-    v = fun(w)
-    k = int(np.argmax(v))
+def _peak(fun, w, *, k=None, value=None):
+    """max over omega of fun (vectorised, >= 0), refined by bounded Brent around the grid maximum
+    (grid point ``k`` with ``value`` if already known): (peak, omega [rad/s])."""
+    if k is None:
+        v = fun(w)
+        k = int(np.argmax(v))
+        value = float(v[k])
     a, b = w[max(k - 1, 0)], w[min(k + 1, w.size - 1)]
     if b > a:
         r = scipy.optimize.minimize_scalar(lambda x: -fun(np.array([x]))[0], bounds=(a, b), method="bounded",
                                            options={"xatol": 1e-10 * b})
-        if -r.fun > v[k]:
+        if -r.fun > value:
             return float(-r.fun), float(r.x)
-    return float(v[k]), float(w[k])
+    return float(value), float(w[k])
 
 
-def _mimo_disk_margin(S: np.ndarray, w: np.ndarray):
+def _local(w, k, n=401):
+    """A fine grid between the neighbours of grid point k."""
+    a, b = w[max(k - 1, 0)], w[min(k + 1, w.size - 1)]
+    return np.linspace(a, b, n)
+
+
+def _mimo_disk_margin(S_sys, S: np.ndarray, w: np.ndarray, dt: float):
     """(alpha, omega of the worst mu) from S on the grid: mu(S - I/2) bounded cheaply everywhere,
-    refined in order of the cheap bound until no unrefined point can exceed the best refined one."""
-    M = S - 0.5 * np.eye(S.shape[1])
-    cheap = _balanced_norm(M)  # >= mu at every frequency
-    best, where = -1.0, math.nan
+    refined in order of the cheap bound until no unrefined point can exceed the best refined one,
+    then the worst point refined by bounded Brent between its grid neighbours."""
+    half = 0.5 * np.eye(S.shape[1])
+    cheap = _balanced_norm(S - half)  # >= mu at every frequency
+    best, kbest = -1.0, 0
     for k in np.argsort(-cheap):
         if cheap[k] <= best:
             break
-        mu = structured_singular_value(M[k])
+        mu = structured_singular_value(S[k] - half)
         if mu > best:
-            best, where = mu, w[k]
+            best, kbest = mu, int(k)
+
+    def mu_at(om):
+        Sw = response(S_sys.A, S_sys.B, S_sys.C, S_sys.D, np.exp(1j * np.atleast_1d(om) * dt))
+        return np.array([structured_singular_value(m - half) for m in Sw])
+
+    best, where = _peak(mu_at, w, k=kbest, value=best)
     return (1.0 / best if best > 0 else math.inf), where
+
+
+def _loop_disk_margin(L_i, w):
+    """``control.disk_margins`` (skew 0) of a SISO loop on the grid, then on a fine grid between
+    the neighbours of the worst point: (alpha, gain margin [dB], phase margin [deg])."""
+    dm = control.disk_margins(L_i, w, skew=0.0, returnall=True)[0]
+    k = int(np.argmin(dm))
+    fine = control.disk_margins(L_i, _local(w, k), skew=0.0)
+    return tuple(float(v) for v in fine) if fine[0] < dm[k] else tuple(
+        float(v) for v in control.disk_margins(L_i, w[k:k + 1], skew=0.0))
 
 
 def _nan_margins(n):
@@ -462,11 +488,9 @@ def _margins(joint_loops, S_sys, w, dt, n):
     """Every margin of a stable loop (see :class:`LoopAnalysis`)."""
     hz = 1.0 / (2.0 * math.pi)
     per = [_siso_margins(L_i, w, dt) for L_i in joint_loops]
-    disk = [control.disk_margins(L_i, w, skew=0.0, returnall=True) for L_i in joint_loops]
-    idx = [int(np.argmin(d[0])) for d in disk]
-    z = np.exp(1j * w * dt)
-    S = response(S_sys.A, S_sys.B, S_sys.C, S_sys.D, z)
-    alpha, w_alpha = _mimo_disk_margin(S, w)
+    disk = [_loop_disk_margin(L_i, w) for L_i in joint_loops]
+    S = response(S_sys.A, S_sys.B, S_sys.C, S_sys.D, np.exp(1j * w * dt))
+    alpha, w_alpha = _mimo_disk_margin(S_sys, S, w, dt)
     dgm, dpm = _disk_equivalents(alpha)
     eye = np.eye(n)
 
@@ -485,9 +509,9 @@ def _margins(joint_loops, S_sys, w, dt, n):
         phase_crossover_upper_hz=np.array([p["w_upper"] for p in per]) * hz,
         phase_margin_deg=np.array([p["pm"] for p in per]),
         gain_crossover_hz=np.array([p["w_c"] for p in per]) * hz,
-        loop_disk_margin=np.array([d[0][k] for d, k in zip(disk, idx)]),
-        loop_disk_gain_margin_db=np.array([d[1][k] for d, k in zip(disk, idx)]),
-        loop_disk_phase_margin_deg=np.array([d[2][k] for d, k in zip(disk, idx)]),
+        loop_disk_margin=np.array([d[0] for d in disk]),
+        loop_disk_gain_margin_db=np.array([d[1] for d in disk]),
+        loop_disk_phase_margin_deg=np.array([d[2] for d in disk]),
         disk_margin=alpha, disk_gain_margin_db=dgm, disk_phase_margin_deg=dpm, disk_margin_hz=w_alpha * hz,
         sensitivity_peak=ms, sensitivity_peak_hz=w_ms * hz, complementary_sensitivity_peak=mt,
         complementary_sensitivity_peak_hz=w_mt * hz)
