@@ -119,6 +119,9 @@ nav:
           - flexctrl.robustness.sweeps: api/flexctrl.robustness.sweeps.md
           - flexctrl.robustness.results: api/flexctrl.robustness.results.md
           - flexctrl.robustness.plots: api/flexctrl.robustness.plots.md
+          - flexctrl.robustness.loop_analysis: api/flexctrl.robustness.loop_analysis.md
+          - flexctrl.robustness.root_locus: api/flexctrl.robustness.root_locus.md
+          - flexctrl.robustness.loop_plots: api/flexctrl.robustness.loop_plots.md
       - Design files:
           - flexctrl.design: api/flexctrl.design.md
           - flexctrl.design.schema: api/flexctrl.design.schema.md

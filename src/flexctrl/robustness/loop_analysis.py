@@ -266,9 +266,10 @@ class LoopAnalysis:
         The gain [dB] ((2 + a)/(2 - a)) and phase [deg] (2 atan(a/2)) margins the disk guarantees.
     disk_margin : float
         Multivariable disk margin at the plant input: alpha = 1 / max_omega mu(S - I/2), mu for
-        independent complex perturbations, one per actuator: the loop stays stable for
-        simultaneous gain and phase changes (1 + d_i (1 + ...)) in every channel inside the disk
-        of radius alpha (factors in [(2 - a)/(2 + a), (2 + a)/(2 - a)] or phases up to 2 atan(a/2)).
+        independent complex perturbations, one per actuator: the loop stays stable when every
+        actuator's torque is multiplied at once by its own factor f_i = (2 + alpha d_i) /
+        (2 - alpha d_i), |d_i| < 1 (gain factors in [(2 - a)/(2 + a), (2 + a)/(2 - a)], phases up
+        to 2 atan(a/2), and their combinations). Never above min(``loop_disk_margin``).
     disk_gain_margin_db, disk_phase_margin_deg : float
         Its equivalent symmetric gain [dB] and phase [deg] margins.
     disk_margin_hz : float
