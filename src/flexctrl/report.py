@@ -94,6 +94,30 @@ def _fmt(v, digits=4):
     return str(v)
 
 
+_METRIC_HEADER = ["settling [s]", "overshoot [%]", "steady-state error [rad]", "ee error [m]",
+                  "residual vib. peak [mm]", "peak torque [N m]", "time at limit [s]", "failed steps"]
+_METRIC_NOTE = ("Each cell is the worst joint (or link): settling within 2 % of the move held over the last "
+                "max(0.5 s, 10 % of the run) (\"not settled\" otherwise); overshoot in percent of the move; "
+                "steady-state error |theta(t_final) - goal|; ee error from the goal's end effector in static "
+                "equilibrium; residual vibration peak of the tip deflections about their final value after "
+                "the (shaped) reference stops; applied torques. Definitions: docs/metrics.md.")
+
+
+def _metric_cells(m) -> list:
+    """The controller-comparison cells of one run's :class:`~flexctrl.metrics.Metrics` (worst joint)."""
+    if m.diverged:
+        return ["diverged"] * len(_METRIC_HEADER)
+
+    def worst(values):
+        finite = [v for v in values if math.isfinite(v)]
+        return max(finite) if finite else math.nan
+
+    settling = worst(m.settling_time) if all(m.settled) else "not settled"
+    return [settling, worst(m.overshoot), worst(m.steady_state_error), m.ee_error,
+            1e3 * worst(m.residual_vibration_peak), worst(m.peak_torque), worst(m.time_at_limit),
+            str(m.failed_steps)]
+
+
 def _table(header, rows):
     out = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
     out += ["| " + " | ".join(_fmt(c) if not isinstance(c, str) else c for c in r) + " |" for r in rows]
@@ -265,7 +289,7 @@ def run_design(design: Design, out: Path, *, quiet: bool = True, log=print) -> d
             truth = arm_dynamics(arm, n_modes=design.truth_modes, lumping=design.lumping) \
                 if design.truth == "nonlinear" else truth_lin
             man = design.maneuver
-            results, rows, ctrl_summary = {}, [], []
+            results, rows, ctrl_summary, diverged = {}, [], [], []
             controllers = {}   # the feedback loops the robustness study analyses, each once
             loop_of, shared = {}, {}  # feedback-law key -> its label; label -> entries sharing it
             for spec in design.controllers:
@@ -297,7 +321,7 @@ def run_design(design: Design, out: Path, *, quiet: bool = True, log=print) -> d
                 t_final = design.t_final + (shaper.duration if shaper else 0.0)
                 res = simulate(ctl, truth, t_final=t_final, reference=man, shaper=shaper,
                                torque_limit=design.torque_limit)
-                m = metrics(res, goal=man.goal, t_move=man.duration + (shaper.duration if shaper else 0.0))
+                m = metrics(res, man)
                 results[spec.name] = res
                 slug = "".join(ch if ch.isalnum() else "_" for ch in spec.name.lower())
                 files[f"response_{slug}.png"] = _png(plotting.plot_response(res, title=spec.name))
@@ -306,9 +330,9 @@ def run_design(design: Design, out: Path, *, quiet: bool = True, log=print) -> d
                 u = np.vstack([res.u, res.u[-1:]])
                 files[f"timeseries_{slug}.csv"] = _csv_bytes(
                     header, np.column_stack([res.t, res.y, u, res.reference]).tolist())
-                rows.append([spec.name, spec.type + (f" + {shaper.kind}" if shaper else ""),
-                             max(m.settling_time), max(m.overshoot), m.residual_vibration, m.tip_error_rms,
-                             max(m.peak_torque), str(m.torque_violations), str(m.failed_steps)])
+                rows.append([spec.name, spec.type + (f" + {shaper.kind}" if shaper else "")] + _metric_cells(m))
+                if res.diverged:
+                    diverged.append(f"{spec.name} (stopped at t = {res.diverged_at:g} s: {res.divergence})")
                 ctrl_summary.append(dict(name=spec.name, type=spec.type, dt=spec.dt,
                                          shaper=None if shaper is None else dict(
                                              kind=shaper.kind, times=list(shaper.times),
@@ -318,13 +342,16 @@ def run_design(design: Design, out: Path, *, quiet: bool = True, log=print) -> d
                    f"Manoeuvre {[float(v) for v in man.start]} -> {[float(v) for v in man.goal]} rad in {man.duration:g} s (quintic), "
                    f"simulated for {design.t_final:g} s (plus the shaper's delay) on the {design.truth} truth plant"
                    + (f", torque limit {list(design.torque_limit)} N m" if design.torque_limit else "") + ".", "",
-                   _table(["controller", "type", "settling [s]", "overshoot", "residual vib. [m]", "tip error [m]",
-                           "peak torque [N m]", "limit hits", "failed steps"], rows), ""]
+                   _table(["controller", "type"] + _METRIC_HEADER, rows), "", _METRIC_NOTE, ""]
+            if diverged:  # a diverged controller is a finding: said first, right under the title
+                md[1:1] = ["", f"**Diverged:** {'; '.join(diverged)}. Their metrics read \"diverged\" "
+                           "(`null` with `\"status\": \"diverged\"` in summary.json)."]
             files["comparison.png"] = _png(plotting.plot_comparison(results, output=f"tip_deflection{n}"))
             md += ["![comparison](comparison.png)", ""]
             for c in ctrl_summary:
                 md += [f"![{c['name']}](response_{c['slug']}.png)", ""]
             summary["controllers"] = ctrl_summary
+            summary["diverged_controllers"] = [c["name"] for c in ctrl_summary if c["metrics"]["status"] == "diverged"]
 
             if design.robustness is not None:
                 rb = design.robustness

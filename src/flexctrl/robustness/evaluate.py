@@ -4,7 +4,8 @@ Per sample: stability (spectral radius of the sampled loop), the spectral abscis
 damping ratio of its poles mapped to the s-plane (s = ln z / dt), stability-gated loop margins
 (each actuator loop broken in turn with the others closed: gain and phase margins, and the disk
 margin, from the loop's exact frequency response, :func:`loop_margins`), and optionally, from a
-simulation of the design's manoeuvre on the linear truth plant, settling time, residual vibration, peak torque and tracking error.
+simulation of the design's manoeuvre on the linear truth plant, settling time, overshoot, residual
+vibration, end-effector error and peak torque (:mod:`flexctrl.metrics`).
 """
 
 from __future__ import annotations
@@ -18,7 +19,7 @@ import scipy.optimize
 from scipy.linalg.lapack import dgeev as _dgeev
 
 from ..controllers.base import LinearController
-from ..simulation import metrics as run_metrics
+from ..metrics import metrics as run_metrics
 from ..simulation import simulate
 from .truth import TruthPlants
 
@@ -215,13 +216,15 @@ def _other_parts(controller, plants, stiffness, row, Ad, Bd, Cs, *, margins, man
                 row.update({f"gain_margin_db{i + 1}": math.nan, f"phase_margin_deg{i + 1}": math.nan,
                             f"disk_margin{i + 1}": math.nan})
     if maneuver is not None:
-        keys = [f"settling_time{i + 1}" for i in range(n)] + ["residual_vibration", "tip_error_rms"] + \
+        keys = [f"settling_time{i + 1}" for i in range(n)] + [f"overshoot{i + 1}" for i in range(n)] + \
+               [f"residual_vibration_peak{j + 1}" for j in range(n)] + ["ee_error"] + \
                [f"peak_torque{i + 1}" for i in range(n)]
         if row["stable"]:
             res = simulate(controller, plants.plant(stiffness), t_final=t_final or 3 * maneuver.duration + 1.0,
                            reference=maneuver, torque_limit=torque_limit)
-            m = run_metrics(res, goal=maneuver.goal, t_move=maneuver.duration)
-            vals = list(m.settling_time) + [m.residual_vibration, m.tip_error_rms] + list(m.peak_torque)
+            m = run_metrics(res, maneuver)  # a diverged run has NaN figures
+            vals = list(m.settling_time) + list(m.overshoot) + list(m.residual_vibration_peak) + [m.ee_error] + \
+                list(m.peak_torque)
             row.update(dict(zip(keys, (float(v) for v in vals))))
         else:
             row.update({k: math.nan for k in keys})
@@ -239,9 +242,10 @@ def evaluate_sample(controller: LinearController, plants: TruthPlants, stiffness
         ``spectral_abscissa`` [1/s] (max Re of ln(z)/dt); ``least_damping`` [-] (min damping ratio
         of the oscillatory poles); if ``margins`` and stable, ``gain_margin_db<i>``,
         ``phase_margin_deg<i>`` and ``disk_margin<i>`` per actuator loop (NaN when unstable); if
-        ``maneuver`` and stable, ``settling_time<i>`` [s], ``residual_vibration`` [m],
-        ``peak_torque<i>`` [N m], ``tip_error_rms`` [m] from a run of ``t_final`` seconds on the
-        linear truth plant.
+        ``maneuver`` and stable, from a run of ``t_final`` seconds on the linear truth plant
+        (:func:`flexctrl.metrics.metrics`, NaN if not settled, undefined or diverged):
+        ``settling_time<i>`` [s], ``overshoot<i>`` [%], ``residual_vibration_peak<j>`` [m],
+        ``ee_error`` [m], ``peak_torque<i>`` [N m].
     """
     row, _, Ad, Bd, Cs = _eigen_part(controller, plants, stiffness)
     return _other_parts(controller, plants, stiffness, row, Ad, Bd, Cs, margins=margins, maneuver=maneuver,

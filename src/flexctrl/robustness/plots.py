@@ -25,15 +25,15 @@ _LABELS = {
     "spectral_radius": "spectral radius [-]",
     "spectral_abscissa": "spectral abscissa [1/s]",
     "least_damping": "least damping ratio [-]",
-    "residual_vibration": "residual vibration [m]",
-    "tip_error_rms": "tip error RMS [m]",
+    "ee_error": "end-effector error [m]",
 }
 
 
 def _label(name: str) -> str:
     if name in _LABELS:
         return _LABELS[name]
-    for prefix, unit in (("settling_time", "[s]"), ("peak_torque", "[N m]"), ("gain_margin_db", "[dB]"),
+    for prefix, unit in (("settling_time", "[s]"), ("overshoot", "[%]"), ("residual_vibration_peak", "[m]"),
+                         ("peak_torque", "[N m]"), ("gain_margin_db", "[dB]"),
                          ("phase_margin_deg", "[deg]"), ("disk_margin", "[-]"), ("sigma", "[N m/rad]")):
         if name.startswith(prefix):
             return f"{name} {unit}"
@@ -107,7 +107,8 @@ def plot_metrics(result: SweepResult, metrics=None, *, title: str | None = None)
     if metrics is None:
         metrics = [m for m in ("spectral_radius", "least_damping", "spectral_abscissa") if m in names]
         metrics += [m for m in names if m.startswith(("disk_margin", "settling_time", "peak_torque"))]
-        metrics += [m for m in ("residual_vibration", "tip_error_rms") if m in names]
+        metrics += [m for m in names if m.startswith("residual_vibration_peak")]
+        metrics += [m for m in ("ee_error",) if m in names]
     metrics = list(metrics)
     for m in metrics:
         if m not in names:
@@ -178,7 +179,8 @@ def plot_monte_carlo(result: SweepResult, metrics=None, *, percentiles=(5.0, 50.
     if metrics is None:
         metrics = [m for m in ("least_damping", "spectral_abscissa") if m in names]
         metrics += [m for m in names if m.startswith(("disk_margin", "settling_time", "peak_torque"))]
-        metrics += [m for m in ("residual_vibration", "tip_error_rms") if m in names]
+        metrics += [m for m in names if m.startswith("residual_vibration_peak")]
+        metrics += [m for m in ("ee_error",) if m in names]
     for m in metrics:
         if m not in names:
             raise ParameterError(f"no column {m!r} in this sweep; columns are {list(names)}")
