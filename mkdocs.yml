@@ -75,6 +75,7 @@ nav:
   - Getting started: getting-started.md
   - Theory: theory.md
   - Numerics: numerics.md
+  - Metrics of a run: metrics.md
   - Design-file reference: design-files.md
   - How-to guides:
       - Build a model: howto/models.md
@@ -110,6 +111,7 @@ nav:
           - flexctrl.controllers.qp: api/flexctrl.controllers.qp.md
       - flexctrl.maneuver: api/flexctrl.maneuver.md
       - flexctrl.simulation: api/flexctrl.simulation.md
+      - flexctrl.metrics: api/flexctrl.metrics.md
       - Robustness:
           - flexctrl.robustness: api/flexctrl.robustness.md
           - flexctrl.robustness.truth: api/flexctrl.robustness.truth.md

@@ -43,10 +43,11 @@ wn, zeta = closed_loop_modes(pd, design)
 shaper = input_shaper("zvd", omega=list(wn[zeta < 0.3]), zeta=list(zeta[zeta < 0.3]))
 
 move = Maneuver(start=(0.0, 0.0), goal=(0.6, -0.4), duration=1.0)
-print(f"{'controller':<10} {'settling [s]':>12} {'overshoot':>10} {'residual [mm]':>14} {'peak torque':>12}")
+print(f"{'controller':<10} {'settling [s]':>12} {'overshoot [%]':>13} {'residual [mm]':>14} {'peak torque':>12}")
 for name, ctl, sh in (("PD", pd, None), ("PD+ZVD", pd, shaper), ("LQI", lqi, None)):
     res = simulate(ctl, truth, t_final=5.0, reference=move, shaper=sh, torque_limit=[3.0, 1.0])
-    m = metrics(res, goal=move.goal, t_move=move.duration + (sh.duration if sh else 0.0))
-    print(f"{name:<10} {max(m.settling_time):>12.3f} {max(m.overshoot):>10.3f} {1e3 * m.residual_vibration:>14.4f} "
+    m = metrics(res, move)  # residual vibration counted from the end of the (shaped) reference
+    settling = f"{max(m.settling_time):.3f}" if all(m.settled) else "not settled"
+    print(f"{name:<10} {settling:>12} {max(m.overshoot):>13.2f} {1e3 * max(m.residual_vibration_peak):>14.4f} "
           f"{max(m.peak_torque):>12.3f}")
     atomic_write(out / f"response_{name.lower().replace('+', '_')}.png", png_bytes(plot_response(res, title=name)))

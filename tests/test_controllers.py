@@ -111,8 +111,8 @@ def test_rest_to_rest_on_nonlinear_truth_settles(which, design, truth):
     man = Maneuver(start=(0.0, 0.0), goal=(0.6, -0.4), duration=1.0)
     t_final = 8.0 if which == "pd" else 4.0  # the PD baseline is slow: its kd2 is capped (see _pd)
     res = simulate(c, truth, t_final=t_final, reference=man)
-    m = metrics(res, goal=man.goal, t_move=man.duration)
-    assert all(np.isfinite(m.settling_time)) and max(m.settling_time) < t_final
+    m = metrics(res, man)
+    assert all(m.settled) and max(m.settling_time) < t_final
     np.testing.assert_allclose([res.output("theta1")[-1], res.output("theta2")[-1]], man.goal, atol=0.02 * 0.6)
     assert m.failed_steps == 0
 
@@ -128,8 +128,8 @@ def test_shaped_reference_leaves_less_vibration(design, truth):
     step = Maneuver(start=(0.0, 0.0), goal=(0.3, -0.2), duration=0.0)
     runs = {tag: simulate(c, truth, t_final=shaper.duration + 3.0, reference=step, **kw)
             for tag, kw in (("plain", {}), ("shaped", {"shaper": shaper}))}
-    m = {tag: metrics(r, goal=step.goal, t_move=shaper.duration) for tag, r in runs.items()}
-    assert m["shaped"].residual_vibration < 0.5 * m["plain"].residual_vibration
+    m = {tag: metrics(r, step) for tag, r in runs.items()}  # residual vibration after the shaped reference ends
+    assert max(m["shaped"].residual_vibration_rms) < 0.5 * max(m["plain"].residual_vibration_rms)
     assert max(m["shaped"].overshoot) < 0.5 * max(m["plain"].overshoot)
 
 
@@ -157,7 +157,8 @@ def test_torque_limit_is_applied_and_counted(design):
     step = Maneuver(start=(0.0, 0.0), goal=(1.0, 0.0), duration=0.0)
     res = simulate(c, design, t_final=0.2, reference=step, torque_limit=2.0)
     assert np.max(np.abs(res.u)) <= 2.0
-    assert metrics(res, goal=step.goal, t_move=0.0).torque_violations > 0
+    assert np.any(np.abs(res.u_command) > 2.0)  # the command went beyond the limit ...
+    assert metrics(res, step).time_at_limit[0] > 0.0  # ... and the actuator sat at it
 
 
 def test_bad_input(design):

@@ -5,7 +5,7 @@ References independent of the code under test:
 * the LQR of ``control.dlqr`` on the ZOH model of ``control.c2d`` (with no constraint active the
   MPC's first move must equal it), and the steady-state maps of ``lqr_design``;
 * the actuator limits themselves (checked on every commanded torque of closed-loop runs, and by
-  ``metrics(...).torque_violations``);
+  ``u_command`` never beyond the limit);
 * finite differences of the RK4 map (for the NMPC's analytic sensitivities);
 * IPOPT on the multiple-shooting NLP (the real-time iteration, iterated, must reach its optimum).
 
@@ -211,11 +211,11 @@ def test_least_distance_form_rejects_a_coupled_slack_hessian():
 
 def test_torque_limits_hold_in_closed_loop(model, mpc_limited):
     res = simulate(mpc_limited, model, t_final=2.0, reference=MOVE, torque_limit=LIMIT)
-    m = metrics(res, goal=MOVE.goal, t_move=MOVE.duration)
+    m = metrics(res, MOVE, hold=0.4)  # settled by 1.6 s of the 2 s run
     assert np.max(np.abs(res.u_command)) <= LIMIT
     assert np.max(np.abs(res.u_command)) == pytest.approx(LIMIT)  # the limit is active
-    assert m.torque_violations == 0 and m.failed_steps == 0
-    assert all(np.isfinite(m.settling_time)) and max(m.settling_time) < 1.6
+    assert m.failed_steps == 0
+    assert all(m.settled) and max(m.settling_time) <= 1.6
 
 
 def test_rate_limit_holds_in_closed_loop(model):
@@ -225,7 +225,7 @@ def test_rate_limit_holds_in_closed_loop(model):
     du = np.diff(np.vstack([np.zeros(2), res.u_command]), axis=0)  # starts from the holding torque 0
     assert np.max(np.abs(du)) <= rate * DT * (1 + 1e-9)
     assert np.max(np.abs(du)) == pytest.approx(rate * DT)
-    assert metrics(res, goal=MOVE.goal, t_move=MOVE.duration).failed_steps == 0
+    assert metrics(res, MOVE).failed_steps == 0
 
 
 def test_impossible_rate_limit_is_reported_with_the_lqr_fallback(model):
@@ -237,8 +237,8 @@ def test_impossible_rate_limit_is_reported_with_the_lqr_fallback(model):
     assert len(bad) > 0 and all("infeasible" in s and "fallback: LQR" in s for s in bad)
     assert res.status[-1] == "ok"  # the plan resumes once the torque is back inside the box
     assert np.max(np.abs(res.u_command)) <= LIMIT  # the torque box wins over the rate box
-    m = metrics(res, goal=MOVE.goal, t_move=MOVE.duration)
-    assert m.torque_violations == 0 and m.failed_steps == len(bad)
+    m = metrics(res, MOVE)
+    assert m.failed_steps == len(bad)
 
 
 def test_infeasible_hard_output_limit_falls_back_to_soft(model):
@@ -281,7 +281,7 @@ def test_soft_deflection_limit_reduces_the_peak(model, mpc_limited):
     p_soft = np.max(np.abs(held.output("joint_deflection1")))
     assert p_free > 1.5 * lim
     assert p_soft < 0.7 * p_free and p_soft <= 1.05 * lim
-    assert metrics(held, goal=MOVE.goal, t_move=MOVE.duration).failed_steps == 0
+    assert metrics(held, MOVE).failed_steps == 0
 
 
 @pytest.mark.parametrize("slack", ["horizon", "stage"])
@@ -326,10 +326,10 @@ def test_state_is_explicit_and_runs_are_reproducible(model, mpc_limited):
 
 def test_linear_mpc_settles_the_nonlinear_three_mode_arm(model, truth, mpc_limited):
     res = simulate(mpc_limited, truth, t_final=2.0, reference=MOVE, torque_limit=LIMIT)
-    m = metrics(res, goal=MOVE.goal, t_move=MOVE.duration)
-    assert m.torque_violations == 0 and m.failed_steps == 0
-    assert all(np.isfinite(m.settling_time)) and max(m.settling_time) < 1.6
-    assert m.residual_vibration < 0.02
+    m = metrics(res, MOVE, hold=0.4)  # settled by 1.6 s of the 2 s run
+    assert np.max(np.abs(res.u_command)) <= LIMIT * (1 + 1e-9) and m.failed_steps == 0
+    assert all(m.settled) and max(m.settling_time) <= 1.6
+    assert max(m.residual_vibration_rms) < 0.02
 
 
 
@@ -407,11 +407,11 @@ def test_rti_iterated_reaches_the_ipopt_optimum(design_dynamics):
 
 def test_nmpc_settles_the_three_mode_arm_within_the_torque_limit(nmpc, truth):
     res = simulate(nmpc, truth, t_final=2.0, reference=MOVE, torque_limit=LIMIT)
-    m = metrics(res, goal=MOVE.goal, t_move=MOVE.duration)
+    m = metrics(res, MOVE, hold=0.4)  # settled by 1.6 s of the 2 s run
     assert np.max(np.abs(res.u_command)) <= LIMIT
-    assert m.torque_violations == 0 and m.failed_steps == 0
-    assert all(np.isfinite(m.settling_time)) and max(m.settling_time) < 1.6
-    assert m.residual_vibration < 0.02
+    assert m.failed_steps == 0
+    assert all(m.settled) and max(m.settling_time) <= 1.6
+    assert max(m.residual_vibration_rms) < 0.02
     assert nmpc.sensors == ("theta1", "theta2", "joint_deflection1", "joint_deflection2")
 
 

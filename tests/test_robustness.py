@@ -306,7 +306,7 @@ def test_sweep_margins_and_manoeuvre_columns(arm, lqi, plants):
     assert stable["gain_margin_db1"] == pytest.approx(20 * math.log10(nearest), abs=1e-6)
     dm = control.disk_margins(L, _frequency_grid(A, DT))
     assert stable["disk_margin1"] == pytest.approx(float(np.min(dm[0] if isinstance(dm, tuple) else dm)), rel=1e-9)
-    for k in ("settling_time1", "settling_time2", "peak_torque1", "residual_vibration", "tip_error_rms"):
+    for k in ("settling_time1", "settling_time2", "overshoot1", "peak_torque1", "residual_vibration_peak2", "ee_error"):
         assert math.isfinite(stable[k]), k
     assert stable["settling_time1"] < 5.0
 
