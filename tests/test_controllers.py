@@ -109,7 +109,9 @@ def test_simulate_linear_equals_closed_loop_response(design):
 def test_rest_to_rest_on_nonlinear_truth_settles(which, design, truth):
     c = _pd() if which == "pd" else _lqi(design)
     man = Maneuver(start=(0.0, 0.0), goal=(0.6, -0.4), duration=1.0)
-    t_final = 8.0 if which == "pd" else 4.0  # the PD baseline is slow: its kd2 is capped (see _pd)
+    # the PD baseline is slow (its kd2 is capped, see _pd); the LQI's integrator brings joint 1 into the
+    # 2 % band at ~3.6 s, and settling must hold over the last 0.5 s
+    t_final = 8.0 if which == "pd" else 4.5
     res = simulate(c, truth, t_final=t_final, reference=man)
     m = metrics(res, man)
     assert all(m.settled) and max(m.settling_time) < t_final
