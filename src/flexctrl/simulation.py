@@ -42,7 +42,7 @@ from .metrics import Metrics, metrics
 from .models.arm import ArmDynamics, resolve_compile
 from .models.linearize import CoupledModel, static_equilibrium
 
-__all__ = ["Maneuver", "SimulationResult", "Metrics", "simulate", "metrics", "JOINT_RATE_BOUND",
+__all__ = ["Maneuver", "SimulationResult", "Metrics", "simulate", "metrics", "rk4_substeps", "JOINT_RATE_BOUND",
            "MAX_RK4_SUBSTEPS", "MAX_UNROLLED_SUBSTEPS", "MAX_RESULT_BYTES"]
 
 #: [rad/s] a joint rate beyond which a run counts as diverged (~160 revolutions per second at the
