@@ -334,10 +334,15 @@ def test_linear_mpc_settles_the_nonlinear_three_mode_arm(model, truth, mpc_limit
 
 
 def test_unconstrained_controller_is_the_mpc_while_no_limit_is_active(model, mpc_limited):
-    """The linear form of the unconstrained law gives the MPC's own torques, sample by sample."""
+    """The linear form of the unconstrained law gives the MPC's own torques, sample by sample.
+
+    It is the feedback law with the reference held over the horizon: an MPC with preview plans for
+    the coming reference as well, which adds a feed-forward the loop's stability does not depend on.
+    """
     small = Maneuver(start=(0.0, 0.0), goal=(0.02, -0.01), duration=0.5)   # far inside |tau| <= 2 N m
     lin = mpc_limited.unconstrained_controller()
-    a = simulate(mpc_limited, model, t_final=1.0, reference=small)
+    held = linear_mpc(model, dt=DT, horizon=N, Q=Q_OUT, R=R, torque_limit=LIMIT, preview=False)
+    a = simulate(held, model, t_final=1.0, reference=small)
     b = simulate(lin, model, t_final=1.0, reference=small)
     assert np.max(np.abs(a.u)) < 0.5 * LIMIT and all(s == "ok" for s in a.status)
     np.testing.assert_allclose(b.u, a.u, rtol=0, atol=1e-9 * np.max(np.abs(a.u)))

@@ -409,7 +409,8 @@ def _run(controller, P, x, r_ext, N: int, dt: float, lim, delay: int, preview: i
             pending.append(u_now)
             u_now = pending.popleft()
         status.append(out.status)
-        Uc[k], U[k] = np.asarray(getattr(out, "u_unsaturated", cmd), float), u_now
+        unsat = getattr(out, "u_unsaturated", None)  # None: the controller did not clip
+        Uc[k], U[k] = (cmd if unsat is None else np.asarray(unsat, float)), u_now
         x = P.advance(x, u_now)
         X[k + 1], Y[k + 1] = x, P.output(x)
         reason = bounds.violated(X[k + 1], Y[k + 1])

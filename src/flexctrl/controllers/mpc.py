@@ -679,6 +679,10 @@ class LinearMPC:
     def unconstrained_controller(self) -> LinearController:
         """This MPC's control law while no constraint is active, as an exact :class:`LinearController`.
 
+        The law holds the current reference over the horizon (what the MPC does with ``preview=False``);
+        with preview the MPC adds a feed-forward of the coming reference, which changes its torques
+        along a move but not the feedback loop, so stability intervals and margins are the same.
+
         With no constraint active the QP's minimiser is V* = -K_full e_0 (module docstring), so a
         step is linear: the Kalman correction x_post = x_pri + M (y - y0 - C x_pri), the move
         u = u0 + u_s - K_1 (x_post - x_s) (K_1 the first rows of K_full; the ``control.dlqr``
