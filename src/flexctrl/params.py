@@ -17,6 +17,7 @@ raises :class:`flexctrl.errors.ParameterError` (a ``ValueError``) naming the fie
 from __future__ import annotations
 
 import math
+import numbers
 from dataclasses import dataclass
 from typing import Sequence
 
@@ -39,21 +40,29 @@ __all__ = [
 
 
 def _check(name: str, value: float, *, positive: bool = False, allow_inf: bool = False,
-           owner: str = "") -> float:
-    """Return ``value`` as float after checking it; raise ParameterError naming ``name``."""
+           signed: bool = False, owner: str = "") -> float:
+    """Return ``value`` as float after checking it; raise ParameterError naming ``name``.
+
+    Accepted types: Python int and float, numpy integer and floating scalars (and 0-d real
+    arrays). Strings, bools and other objects are refused rather than coerced: ``float('1.0')``
+    or ``float(True)`` would hide a mistake in the caller.
+    """
     where = f"{owner}.{name}" if owner else name
-    try:
-        v = float(value)
-    except (TypeError, ValueError):
+    ok = isinstance(value, (numbers.Real, np.integer, np.floating)) and not isinstance(value, (bool, np.bool_))
+    if not ok and isinstance(value, np.ndarray) and value.ndim == 0 and value.dtype.kind in "iuf":
+        ok = True
+    if not ok:
         raise ParameterError(
-            f"{where} must be a real number, got {value!r} of type {type(value).__name__}"
-        ) from None
+            f"{where} must be a real number (int or float), got {value!r} of type {type(value).__name__}; "
+            "pass a number, not a string or bool"
+        )
+    v = float(value)
     if math.isnan(v) or (math.isinf(v) and not (allow_inf and v > 0)):
         extra = " (math.inf is allowed and means rigid)" if allow_inf else ""
         raise ParameterError(f"{where} must be finite{extra}, got {v!r}")
     if positive and not v > 0:
         raise ParameterError(f"{where} must be > 0, got {v!r}; give a positive value in SI units")
-    if not positive and v < 0:
+    if not positive and not signed and v < 0:
         raise ParameterError(f"{where} must be >= 0, got {v!r}; give a non-negative value in SI units")
     return v
 
@@ -69,7 +78,9 @@ class TipBody:
     inertia : float
         J_L [kg m^2], rotary inertia about the tip point (not about the body's centre of mass), >= 0.
     first_moment : float
-        MD [kg m], mass times the offset of the centre of mass along the tip tangent, >= 0.
+        MD [kg m], mass times the signed offset of the centre of mass along the tip tangent:
+        positive beyond the tip, negative inboard of it (eqs. 24-25 and the Wittrick-Williams count
+        hold for either sign of an admissible body).
 
     Notes
     -----
@@ -82,8 +93,10 @@ class TipBody:
     first_moment: float = 0.0
 
     def __post_init__(self) -> None:
-        for name in ("mass", "inertia", "first_moment"):
+        for name in ("mass", "inertia"):
             object.__setattr__(self, name, _check(name, getattr(self, name), owner="TipBody"))
+        object.__setattr__(self, "first_moment",
+                           _check("first_moment", self.first_moment, signed=True, owner="TipBody"))
         if self.mass * self.inertia < self.first_moment**2 * (1 - 1e-12):
             raise InadmissibleTipBodyError(
                 f"TipBody(mass={self.mass}, inertia={self.inertia}, first_moment="
@@ -162,7 +175,9 @@ class Payload:
     inertia : float
         [kg m^2], >= 0, about the payload's own centre of mass.
     offset : float, optional
-        [m], >= 0: distance of the centre of mass beyond the last link's tip, along its tangent.
+        [m]: signed distance of the centre of mass from the last link's tip along its tangent,
+        positive beyond the tip, negative inboard of it (e.g. a gripper mounted over the link's
+        end). Its tip body has first moment ``mass * offset`` of the same sign.
     """
 
     mass: float
@@ -170,8 +185,9 @@ class Payload:
     offset: float = 0.0
 
     def __post_init__(self) -> None:
-        for name in ("mass", "inertia", "offset"):
+        for name in ("mass", "inertia"):
             object.__setattr__(self, name, _check(name, getattr(self, name), owner="Payload"))
+        object.__setattr__(self, "offset", _check("offset", self.offset, signed=True, owner="Payload"))
 
     def tip_body(self) -> TipBody:
         """The payload as a tip body about the last link's tip point (parallel-axis theorem)."""
@@ -231,7 +247,11 @@ class DimensionlessGroups:
     Gamma : float
         J_L / (rho l^3) (eq. 10).
     mu : float
-        MD / (rho l^2) (eq. 11).
+        MD / (rho l^2) (eq. 11), signed like the first moment MD.
+
+    Pass it whole to :func:`~flexctrl.modal.roots.wave_numbers` (``wave_numbers(groups,
+    n_modes=6)``), :func:`~flexctrl.modal.shapes.mode_shapes` or
+    :func:`~flexctrl.modal.roots.count_wave_numbers_below`, which validate it.
     """
 
     K: float

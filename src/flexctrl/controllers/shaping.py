@@ -749,6 +749,45 @@ def _merge_time(ts: list[float], amps: list[float]) -> float:
 # --------------------------------------------------------------------------------------------
 # ZV / ZVD / ZVDD closed forms
 # --------------------------------------------------------------------------------------------
+_LN_TINY = math.log(np.finfo(float).tiny)  # ln of the smallest normal double, -708.4
+
+
+def _zv_zeta_max(kind: str) -> float:
+    """Largest damping ratio whose single-mode ``kind`` shaper has only normal-double amplitudes.
+
+    The smallest ZV-family amplitude is (K / (1 + K))^n with K = exp(-zeta pi / sqrt(1 - zeta^2))
+    and n = 1, 2, 3 (zv, zvd, zvdd); requiring it >= the smallest normal double gives
+    zeta pi / sqrt(1 - zeta^2) <= x = -ln(tiny) / n (ln(1 + K) is negligible there).
+    """
+    x = -_LN_TINY / (_ZV_ORDER[kind] + 1)
+    return x / math.hypot(math.pi, x)
+
+
+def _check_zv_damping(kind: str, zetas: Sequence[float]) -> None:
+    """Refuse damping ratios whose ZV-family amplitudes underflow the double range.
+
+    Near zeta = 1 the trailing impulses' amplitudes K^i/(1 + K)^n fall below 2.2e-308 and then
+    to exactly 0 (zeta = 0.999999: K = e^-2221), so the shaper would not be the one designed. A
+    mode that damped barely rings: leave it out of the shaped modes instead. For several modes
+    (convolved) the amplitudes multiply, so the bound applies to the sum of their logarithms.
+    """
+    n = _ZV_ORDER[kind] + 1
+    log_min = 0.0
+    for z in zetas:
+        x = z * math.pi / math.sqrt(1.0 - z * z)
+        log_min += n * (-x - math.log1p(math.exp(-x)))
+    if log_min < _LN_TINY:
+        zmax = math.floor(_zv_zeta_max(kind) * 1e6) / 1e6  # rounded down: the stated bound holds
+        raise ParameterError(
+            f"zeta={_scalar_or_tuple(list(zetas), len(zetas) > 1)!r} is too close to 1 for a {kind!r} shaper: its "
+            f"smallest impulse amplitude would be about 10^{log_min / math.log(10):.0f}, below the "
+            f"double range (2.2e-308), and the designed shaper would lose impulses. A single "
+            f"{kind!r} mode admits 0 <= zeta <= {zmax:.6f}; several convolved modes need the "
+            "product of their smallest amplitudes in range. Such a mode barely oscillates: leave it "
+            "out of the shaped modes"
+        )
+
+
 def _zv_family(order: int, omega: float, zeta: float) -> tuple[np.ndarray, np.ndarray]:
     """Closed-form ZV^(order+1) shaper: binomial amplitudes in K, half-period spacing."""
     n = order + 1
@@ -1482,7 +1521,11 @@ def input_shaper(kind: str, *, omega: Any, zeta: Any = 0.0, **options: Any) -> I
     omega : float or sequence of float
         Design natural frequency :math:`\omega` [rad/s], > 0 and finite, or one per mode.
     zeta : float or sequence of float, optional
-        Damping ratio :math:`0 \le \zeta < 1` [-] (scalar or one per mode). Default 0.
+        Damping ratio :math:`0 \le \zeta < 1` [-] (scalar or one per mode). Default 0. The ZV
+        family needs every amplitude to be a normal double: one mode admits
+        :math:`\zeta \le` 0.999990 (``"zv"``), 0.999960 (``"zvd"``), 0.999911 (``"zvdd"``);
+        convolved modes need the product of their smallest amplitudes above 2.2e-308. The EI
+        kinds have their own (lower) limits, reported when exceeded.
     **options
         ``vtol`` : float, kinds ``"ei"``, ``"ei2"``, ``"ei3"``, ``"si"``
             Vibration tolerance (fraction, default 0.05 = 5 %), in (0, 0.5].
@@ -1509,8 +1552,9 @@ def input_shaper(kind: str, *, omega: Any, zeta: Any = 0.0, **options: Any) -> I
     ------
     flexctrl.errors.ParameterError
         Unknown kind (with a suggestion) or option, omega not > 0 / not finite, zeta outside
-        [0, 1), vtol outside (0, 0.5], inconsistent SI band, or a damping ratio for which the
-        EI-family design does not exist.
+        [0, 1), vtol outside (0, 0.5], inconsistent SI band, a damping ratio for which the
+        EI-family design does not exist, or one so close to 1 that a ZV-family amplitude
+        underflows.
     flexctrl.errors.SolverError
         A numerical design failed.
 
@@ -1535,6 +1579,8 @@ def _design(k: str, omega: Any, zeta: Any, options: Mapping[str, Any]) -> InputS
             f"'simultaneous' (design for all modes at once)"
         )
     omegas, zetas, multi = _modes(omega, zeta)
+    if k in _ZV_ORDER:
+        _check_zv_damping(k, zetas)
     if "vtol" in options:
         _check_vtol(options["vtol"])
     base_design = {"omega": _scalar_or_tuple(omegas, multi),

@@ -158,14 +158,18 @@ def char_d(a, K, L, G, m):
     return (-a * A + K * B) * w, (-A - a * dA + K * dB) * w
 
 
+NEWTON_MAX_ITER = 200  # a root in a certified bracket converges in ~5 Newton steps; 200 is a wide margin
+
+
 @numba.njit(**_JIT)
-def newton_bracketed(lo, hi, flo, fhi, K, L, G, m):
+def newton_bracketed(lo, hi, flo, fhi, K, L, G, m, max_iter):
     """Root of ``char`` in a sign-changing bracket by Newton's method, safeguarded by bisection.
 
-    The bracket is kept (a Newton step leaving it, or not halving the step, is replaced by a
-    bisection), so the root stays inside the certified bracket. ``flo`` and ``fhi`` are char at
-    the ends (known from the counts). Returns (root, ok); ok is False when the bracket does not
-    change sign.
+    The bracket is kept (a Newton step that would leave it, or that does not halve the step before
+    last, is replaced by a bisection), so the root stays inside the certified bracket. ``flo`` and
+    ``fhi`` are char at the ends (known from the counts); ``max_iter`` caps the iterations.
+    Returns (root, ok); ok is False when the bracket does not change sign or the iteration did not
+    converge to 2 eps |root| within ``max_iter`` steps (the caller then bisects on the count).
     """
     if flo == 0.0:
         return lo, True
@@ -181,35 +185,46 @@ def newton_bracketed(lo, hi, flo, fhi, K, L, G, m):
     dx_old = abs(hi - lo)
     dx = dx_old
     f, df = char_d(x, K, L, G, m)
-    for _ in range(200):
+    for _ in range(max_iter):
         if f == 0.0:
             return x, True
         if f < 0.0:
             lo = x
         else:
             hi = x
-        if ((x - hi) * df - f) * ((x - lo) * df - f) > 0.0 or abs(2.0 * f) > abs(dx_old * df):
+        # rtsafe's product test, plus the Newton point tested directly against the bracket: the
+        # product underflows to 0 for roots below ~1e-50 and then lets a step leave the bracket.
+        outside = True
+        step = 0.0
+        if df != 0.0:
+            step = f / df
+            xn = x - step
+            outside = not ((lo <= xn <= hi) or (hi <= xn <= lo))
+        if (outside or ((x - hi) * df - f) * ((x - lo) * df - f) > 0.0
+                or abs(2.0 * f) > abs(dx_old * df)):
             dx_old = dx
             dx = 0.5 * (hi - lo)
             x = lo + dx
         else:
             dx_old = dx
-            dx = f / df
+            dx = step
             x = x - dx
         if abs(dx) <= 2.0 * _EPS * abs(x):
             return x, True
         f, df = char_d(x, K, L, G, m)
-    return x, True
+    return x, False
 
 
 @numba.njit(**_JIT)
-def solve_one(K, L, G, m, n, out, brackets):
+def solve_one(K, L, G, m, n, out, brackets, max_iter):
     """First n certified wave numbers of one admissible parameter set, written to out[:n].
 
     brackets[j] receives (lo, hi) with N(lo) = j and N(hi) = j + 1 (0-based j): the certificate.
     Grid points sit at odd multiples of pi/4, between the clamped-clamped wave numbers (near odd
     multiples of pi/2), where
     the count is best conditioned; alpha_n < n pi guarantees the grid reaches every root.
+    ``max_iter`` caps the Newton iterations per root (:data:`NEWTON_MAX_ITER`); a root whose
+    Newton iteration does not converge is found by bisection on the count instead.
     """
     h = 0.5 * math.pi
     j = 1
@@ -248,9 +263,10 @@ def solve_one(K, L, G, m, n, out, brackets):
                 a_lo = mid
                 n_lo = nm
                 f_lo = fm
-        root, ok = newton_bracketed(a_lo, a_hi, f_lo, f_hi, K, L, G, m)
+        root, ok = newton_bracketed(a_lo, a_hi, f_lo, f_hi, K, L, G, m, max_iter)
         if not ok:
-            # Root within ulps of an end of its bracket: the count alone is exact, bisect on it.
+            # Root within ulps of an end of its bracket, or Newton did not converge: the count
+            # alone is exact, bisect on it.
             x_lo, x_hi = a_lo, a_hi
             for _ in range(2000):
                 mid = 0.5 * (x_lo + x_hi)
@@ -271,24 +287,24 @@ def solve_one(K, L, G, m, n, out, brackets):
 
 
 @numba.njit(**_JIT)
-def solve_serial(K, L, G, m, n):
+def solve_serial(K, L, G, m, n, max_iter=NEWTON_MAX_ITER):
     """solve_one over flattened parameter arrays, one thread (no parallel start-up cost)."""
     P = K.shape[0]
     out = np.empty((P, n))
     brackets = np.empty((P, n, 2))
     for p in range(P):
-        solve_one(K[p], L[p], G[p], m[p], n, out[p], brackets[p])
+        solve_one(K[p], L[p], G[p], m[p], n, out[p], brackets[p], max_iter)
     return out, brackets
 
 
 @numba.njit(parallel=True, **_JIT)
-def solve_many(K, L, G, m, n):
+def solve_many(K, L, G, m, n, max_iter=NEWTON_MAX_ITER):
     """solve_one over flattened parameter arrays, in parallel over parameter sets."""
     P = K.shape[0]
     out = np.empty((P, n))
     brackets = np.empty((P, n, 2))
     for p in numba.prange(P):
-        solve_one(K[p], L[p], G[p], m[p], n, out[p], brackets[p])
+        solve_one(K[p], L[p], G[p], m[p], n, out[p], brackets[p], max_iter)
     return out, brackets
 
 

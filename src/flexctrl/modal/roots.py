@@ -24,22 +24,172 @@ over parameter sets.
 from __future__ import annotations
 
 import math
+import numbers
 import warnings
 
 import numpy as np
 from scipy.optimize.elementwise import find_root
 
 from ..errors import InadmissibleTipBodyError, InadmissibleTipBodyWarning, NotCertifiedWarning, ParameterError
+from ..params import DimensionlessGroups
 from . import _kernels
 from .frequency_equation import characteristic_function
 
-__all__ = ["wave_numbers", "count_wave_numbers_below", "check_groups"]
+__all__ = [
+    "wave_numbers",
+    "count_wave_numbers_below",
+    "check_groups",
+    "check_n_modes",
+    "MAX_N_MODES",
+    "MAX_ROOTS_PER_CALL",
+    "K_RANGE",
+    "TIP_GROUP_MAX",
+    "INBOARD_RATIO_MAX",
+]
 
 _ADMISSIBLE_RTOL = 1e-12
 
+#: Largest ``n_modes`` per parameter set. At alpha ~ n pi = 3.1e6 the roots are still ~pi apart
+#: against an ulp of 4.7e-10 and the count certifies them (docs/numerics.md section 8); a million
+#: roots of one set take ~1.3 s and 24 MB.
+MAX_N_MODES = 1_000_000
+#: Largest number of roots (parameter sets x n_modes) one call computes: the result and its
+#: certificates take 24 bytes a root, so 5e7 roots are 1.2 GB.
+MAX_ROOTS_PER_CALL = 50_000_000
+#: Supported finite, non-zero K (0 and ``inf`` are always supported): past it the kernels'
+#: products (K Lambda alpha^4, ...) leave the double range together with a heavy tip body;
+#: 1e-20 <= K <= 1e20 passed the certificate everywhere tested.
+K_RANGE = (1e-16, 1e16)
+#: Largest Lambda and Gamma (so |mu| <= sqrt(Lambda Gamma) <= it too): Lambda Gamma alpha^8 and the
+#: count's minors overflow or lose their sign past ~1e100; 1e16 passed everywhere tested.
+TIP_GROUP_MAX = 1e12
+#: Largest (Lambda + Gamma + 2|mu|) / (1/3 + Lambda + Gamma + 2 mu) of an inboard tip body (mu < 0):
+#: the terms of eq. 25 then cancel to the link-and-body inertia about the joint, and more than
+#: ~1e4 of cancellation leaves the count uncertifiable next to the roots (measured).
+INBOARD_RATIO_MAX = 1e3
 
-def check_groups(K, Lambda, Gamma, mu, *, allow_inadmissible: bool = False):
+_REAL_KINDS = "iuf"  # numpy dtype kinds accepted as real numbers (bool, str, object, complex refused)
+
+
+def check_n_modes(n_modes, *, limit: int = MAX_N_MODES, why: str = "") -> int:
+    """Validate a mode count: an int (Python or numpy, not bool) in ``[1, limit]``.
+
+    Raises
+    ------
+    ParameterError
+        Naming ``n_modes``, the value and type given, and the limit with its reason.
+    """
+    if isinstance(n_modes, (bool, np.bool_)) or not isinstance(n_modes, (numbers.Integral, np.integer)):
+        raise ParameterError(
+            f"n_modes must be an integer >= 1, got {n_modes!r} of type {type(n_modes).__name__}; "
+            "pass an int such as n_modes=6"
+        )
+    n = int(n_modes)
+    if n < 1:
+        raise ParameterError(f"n_modes must be an integer >= 1, got {n}")
+    if n > limit:
+        reason = why or (f"{limit:,} roots of one parameter set reach alpha ~ {limit * math.pi:.2g}; the "
+                         "limit keeps the certificate and the memory (24 bytes a root) bounded")
+        raise ParameterError(f"n_modes={n} exceeds the supported maximum {limit:,}: {reason}")
+    return n
+
+
+def _real_array(name: str, v) -> np.ndarray:
+    """``v`` as a float array if it is a real number or an array/sequence of real numbers."""
+    if isinstance(v, (bool, np.bool_)) or isinstance(v, (str, bytes)):
+        raise ParameterError(
+            f"{name} must be a real number or array of real numbers, got {v!r} of type "
+            f"{type(v).__name__}; pass a float"
+        )
+    if isinstance(v, numbers.Real):
+        return np.asarray(float(v))
+    if isinstance(v, np.ndarray):
+        arr = v
+    elif isinstance(v, (list, tuple)):
+        # element by element: numpy would turn [1.0, True] into floats and ['1'] into strings
+        arr = np.asarray(v, dtype=object)
+        for x in arr.flat:
+            if isinstance(x, (bool, np.bool_)) or not isinstance(x, numbers.Real):
+                raise ParameterError(
+                    f"{name} must hold real numbers, got an element {x!r} of type {type(x).__name__}"
+                )
+        arr = arr.astype(float)
+    else:
+        raise ParameterError(
+            f"{name} must be a real number or array of real numbers, got {v!r} of type "
+            f"{type(v).__name__}"
+        )
+    if arr.dtype.kind not in _REAL_KINDS:
+        raise ParameterError(
+            f"{name} must be a real array, got dtype {arr.dtype} (bool, string, object and complex "
+            "arrays are refused rather than coerced); pass a float array"
+        )
+    return np.asarray(arr, dtype=float)
+
+
+def _unpack_groups(K, Lambda, Gamma, mu):
+    """(K, Lambda, Gamma, mu) from four values or a DimensionlessGroups given as ``K``."""
+    if isinstance(K, DimensionlessGroups):
+        given = [n for n, v in (("Lambda", Lambda), ("Gamma", Gamma), ("mu", mu)) if v is not None]
+        if given:
+            raise ParameterError(
+                f"pass either a DimensionlessGroups or the four groups, not both: got a "
+                f"DimensionlessGroups and {', '.join(given)}"
+            )
+        return K.as_tuple()
+    return (K, 0.0 if Lambda is None else Lambda, 0.0 if Gamma is None else Gamma, 0.0 if mu is None else mu)
+
+
+def _first(arr: np.ndarray, bad: np.ndarray) -> float:
+    return float(arr[bad].flat[0])
+
+
+def _check_ranges(K, L, G, m) -> None:
+    """The value checks of :func:`check_groups` (arrays already real and broadcast)."""
+    bad = np.isnan(K) | (K < 0)
+    if np.any(bad):
+        raise ParameterError(f"K must lie in [0, inf], got {_first(K, bad)!r}; use K=numpy.inf for a clamped base")
+    lo, hi = K_RANGE
+    bad = (K > 0) & np.isfinite(K) & ((K < lo) | (K > hi))
+    if np.any(bad):
+        raise ParameterError(
+            f"K={_first(K, bad)!r} is outside the supported range: K must be 0 (pinned), numpy.inf "
+            f"(clamped) or in [{lo:g}, {hi:g}], where the solver is certified in double precision; "
+            f"model a weaker joint as pinned (K=0) and a stiffer one as clamped (K=numpy.inf)"
+        )
+    for name, arr in (("Lambda", L), ("Gamma", G)):
+        bad = ~np.isfinite(arr) | (arr < 0)
+        if np.any(bad):
+            raise ParameterError(f"{name} must lie in [0, inf), got {_first(arr, bad)!r}")
+        bad = arr > TIP_GROUP_MAX
+        if np.any(bad):
+            raise ParameterError(
+                f"{name}={_first(arr, bad)!r} exceeds the supported maximum {TIP_GROUP_MAX:g}: a tip body "
+                f"{TIP_GROUP_MAX:g} times the link's mass (inertia) drives the lowest wave numbers towards "
+                f"alpha^4 ~ 1/{name}, where the frequency equation's terms leave the double range; "
+                "model such a link as rigid"
+            )
+    bad = ~np.isfinite(m)
+    if np.any(bad):
+        raise ParameterError(f"mu must be finite, got {_first(m, bad)!r}")
+    bad = np.abs(m) > TIP_GROUP_MAX
+    if np.any(bad):
+        raise ParameterError(f"|mu|={abs(_first(m, bad))!r} exceeds the supported maximum {TIP_GROUP_MAX:g}")
+
+
+def check_groups(K, Lambda=None, Gamma=None, mu=None, *, allow_inadmissible: bool = False):
     """Validate and broadcast the dimensionless groups (eqs. 9-12).
+
+    Parameters
+    ----------
+    K : array_like or DimensionlessGroups
+        K (eq. 9), or all four groups as a :class:`~flexctrl.params.DimensionlessGroups` (then
+        ``Lambda``, ``Gamma`` and ``mu`` must be omitted).
+    Lambda, Gamma, mu : array_like, optional
+        Eqs. 12, 10, 11; 0 when omitted. ``mu`` is signed (negative: the tip body's centre of mass
+        lies inboard of the tip).
+    allow_inadmissible : bool
+        Return instead of raising when ``Lambda * Gamma < mu**2``.
 
     Returns
     -------
@@ -51,25 +201,16 @@ def check_groups(K, Lambda, Gamma, mu, *, allow_inadmissible: bool = False):
     Raises
     ------
     ParameterError
-        A group is negative, NaN, or infinite (only K may be ``inf``).
+        A group that is not a real number or array (strings and bools are refused, not coerced),
+        NaN, negative (``mu`` may be negative), infinite (only K may be ``inf``), or outside the
+        supported range: K in {0, inf} or ``K_RANGE``; Lambda, Gamma, |mu| <= ``TIP_GROUP_MAX``;
+        an inboard body (mu < 0) with (Lambda + Gamma + 2|mu|) / (1/3 + Lambda + Gamma + 2 mu)
+        <= ``INBOARD_RATIO_MAX`` (docs/numerics.md section 8).
     InadmissibleTipBodyError
         ``Lambda * Gamma < mu**2`` somewhere and ``allow_inadmissible`` is false.
     """
-    arrays = []
-    for name, v in (("K", K), ("Lambda", Lambda), ("Gamma", Gamma), ("mu", mu)):
-        try:
-            arr = np.asarray(v, dtype=float)
-        except (TypeError, ValueError):
-            raise ParameterError(f"{name} must be a real number or array, got {v!r}") from None
-        bad = np.isnan(arr) | (arr < 0) | (np.isinf(arr) & (name != "K"))
-        if np.any(bad):
-            first = arr[bad].flat[0]
-            rng = "[0, inf]" if name == "K" else "[0, inf)"
-            raise ParameterError(
-                f"{name} must lie in {rng}, got {first!r}"
-                + ("; use K=numpy.inf for a clamped base" if name == "K" else "")
-            )
-        arrays.append(arr)
+    values = _unpack_groups(K, Lambda, Gamma, mu)
+    arrays = [_real_array(name, v) for name, v in zip(("K", "Lambda", "Gamma", "mu"), values)]
     try:
         K, L, G, m = np.broadcast_arrays(*arrays)
     except ValueError:
@@ -77,6 +218,7 @@ def check_groups(K, Lambda, Gamma, mu, *, allow_inadmissible: bool = False):
             "K, Lambda, Gamma and mu must broadcast to one shape, got shapes "
             + ", ".join(str(a.shape) for a in arrays)
         ) from None
+    _check_ranges(K, L, G, m)
     admissible = L * G >= m * m * (1 - _ADMISSIBLE_RTOL)
     if not allow_inadmissible and not np.all(admissible):
         i = np.flatnonzero(~admissible.ravel())[0]
@@ -84,22 +226,38 @@ def check_groups(K, Lambda, Gamma, mu, *, allow_inadmissible: bool = False):
         raise InadmissibleTipBodyError(
             f"tip body Lambda={l_:g}, Gamma={g_:g}, mu={m_:g} is not admissible: its mass matrix "
             f"[[Lambda, mu], [mu, Gamma]] needs Lambda*Gamma >= mu**2 ({l_ * g_:g} < {m_ * m_:g}); "
-            f"mu must be <= sqrt(Lambda*Gamma) = {math.sqrt(l_ * g_):g}. Pass allow_inadmissible=True "
+            f"|mu| must be <= sqrt(Lambda*Gamma) = {math.sqrt(l_ * g_):g}. Pass allow_inadmissible=True "
             "to compute the roots anyway (uncertified)."
         )
+    inboard = admissible & (m < 0)
+    if np.any(inboard):
+        ratio = (L + G + 2 * np.abs(m)) / (1.0 / 3.0 + L + G + 2 * m)
+        bad = inboard & (ratio > INBOARD_RATIO_MAX)
+        if np.any(bad):
+            i = np.flatnonzero(bad.ravel())[0]
+            raise ParameterError(
+                f"mu={m.flat[i]:g} with Lambda={L.flat[i]:g}, Gamma={G.flat[i]:g} is outside the supported "
+                f"range: the tip body's centre lies so far inboard that its inertia about the joint, "
+                f"1/3 + Lambda + Gamma + 2 mu = {1 / 3 + L.flat[i] + G.flat[i] + 2 * m.flat[i]:g}, is "
+                f"{ratio.flat[i]:.3g} times smaller than Lambda + Gamma + 2|mu| (at most "
+                f"{INBOARD_RATIO_MAX:g} is supported): eq. 25 would lose that factor to cancellation and "
+                "the count could not certify the roots"
+            )
     return K, L, G, m, admissible
 
 
-def count_wave_numbers_below(alpha, K, Lambda=0.0, Gamma=0.0, mu=0.0) -> np.ndarray:
+def count_wave_numbers_below(alpha, K, Lambda=None, Gamma=None, mu=None) -> np.ndarray:
     """Number of wave numbers strictly below ``alpha`` (the Wittrick-Williams count).
 
     Parameters
     ----------
     alpha : array_like
         Trial wave number(s), > 0.
-    K, Lambda, Gamma, mu : array_like
-        Admissible dimensionless groups (eqs. 9-12), broadcast with ``alpha``. For ``K = 0`` the
-        rigid mode alpha = 0 is counted.
+    K : array_like or DimensionlessGroups
+        K (eq. 9), or all four groups (then omit ``Lambda``, ``Gamma``, ``mu``).
+    Lambda, Gamma, mu : array_like, optional
+        Admissible dimensionless groups (eqs. 9-12) in the supported range (:func:`check_groups`),
+        broadcast with ``alpha``; 0 when omitted. For ``K = 0`` the rigid mode alpha = 0 is counted.
 
     Returns
     -------
@@ -107,7 +265,7 @@ def count_wave_numbers_below(alpha, K, Lambda=0.0, Gamma=0.0, mu=0.0) -> np.ndar
         N(alpha), exact except within a few ulps of a root.
     """
     K, L, G, m, _ = check_groups(K, Lambda, Gamma, mu)
-    a = np.asarray(alpha, dtype=float)
+    a = _real_array("alpha", alpha)
     if np.any(~(a > 0)) or np.any(~np.isfinite(a)):
         raise ParameterError(f"alpha must be finite and > 0, got {a!r}")
     return _kernels.count_ufunc(a, K, L, G, m)
@@ -141,7 +299,7 @@ def _solve_scanning(K, L, G, m, n: int, step: float = 0.01) -> np.ndarray:
     return out
 
 
-def wave_numbers(K, Lambda=0.0, Gamma=0.0, mu=0.0, *, n_modes: int,
+def wave_numbers(K, Lambda=None, Gamma=None, mu=None, *, n_modes: int,
                  allow_inadmissible: bool = False) -> np.ndarray:
     """The first ``n_modes`` dimensionless wave numbers alpha_j (eq. 21), certified complete.
 
@@ -150,14 +308,21 @@ def wave_numbers(K, Lambda=0.0, Gamma=0.0, mu=0.0, *, n_modes: int,
 
     Parameters
     ----------
-    K : array_like
-        Dimensionless joint stiffness sigma l / EI (eq. 9), in [0, inf]: 0 is a pinned base (the
-        first alpha is then the rigid mode, exactly 0.0), ``numpy.inf`` a clamped base.
-    Lambda, Gamma, mu : array_like
-        Tip mass, rotary inertia and first moment (eqs. 12, 10, 11), >= 0, with
-        ``Lambda * Gamma >= mu**2``.
+    K : array_like or DimensionlessGroups
+        Dimensionless joint stiffness sigma l / EI (eq. 9): 0 is a pinned base (the first alpha is
+        then the rigid mode, exactly 0.0), ``numpy.inf`` a clamped base, and finite K > 0 must lie
+        in ``K_RANGE`` = [1e-16, 1e16]. Or all four groups as a
+        :class:`~flexctrl.params.DimensionlessGroups` (``wave_numbers(groups, n_modes=6)``; then
+        omit ``Lambda``, ``Gamma``, ``mu``).
+    Lambda, Gamma, mu : array_like, optional
+        Tip mass, rotary inertia about the tip and first moment (eqs. 12, 10, 11); 0 when omitted.
+        0 <= Lambda, Gamma <= ``TIP_GROUP_MAX`` = 1e12; mu is signed (negative when the tip body's
+        centre of mass lies inboard of the tip) with ``Lambda * Gamma >= mu**2``, and an inboard
+        body needs (Lambda + Gamma + 2|mu|) / (1/3 + Lambda + Gamma + 2 mu) <= 1e3
+        (``INBOARD_RATIO_MAX``). Real numbers or real arrays only: strings and bools are refused.
     n_modes : int
-        Number of wave numbers, >= 1.
+        Number of wave numbers, 1 <= n_modes <= ``MAX_N_MODES`` = 1,000,000, and at most
+        ``MAX_ROOTS_PER_CALL`` = 5e7 roots over all parameter sets (24 bytes a root).
     allow_inadmissible : bool
         Compute roots for tip bodies with ``Lambda * Gamma < mu**2`` anyway (the seed's
         Figures 10-11). Those roots come from a sign-change scan, are not certified, and a
@@ -171,7 +336,9 @@ def wave_numbers(K, Lambda=0.0, Gamma=0.0, mu=0.0, *, n_modes: int,
     Raises
     ------
     ParameterError
-        Negative or non-finite groups, or ``n_modes < 1``.
+        A group of the wrong type, negative (except mu), non-finite (except K = inf) or outside
+        the supported range above; ``n_modes`` not an int, < 1 or past its limits. The ranges are
+        where the count certifies every root in double precision (docs/numerics.md section 8).
     InadmissibleTipBodyError
         An inadmissible tip body without ``allow_inadmissible=True``.
 
@@ -180,11 +347,15 @@ def wave_numbers(K, Lambda=0.0, Gamma=0.0, mu=0.0, *, n_modes: int,
     Every admissible root is isolated by the Wittrick-Williams count (module docstring), so no root
     is missed or duplicated, then converged to a few ulps on the bounded characteristic function.
     """
-    if isinstance(n_modes, bool) or not isinstance(n_modes, (int, np.integer)) or n_modes < 1:
-        raise ParameterError(f"n_modes must be an integer >= 1, got {n_modes!r}")
-    n = int(n_modes)
+    n = check_n_modes(n_modes)
     K, L, G, m, admissible = check_groups(K, Lambda, Gamma, mu, allow_inadmissible=allow_inadmissible)
     shape = K.shape
+    if K.size * n > MAX_ROOTS_PER_CALL:
+        raise ParameterError(
+            f"n_modes={n} for {K.size:,} parameter sets is {K.size * n:,} roots, more than the "
+            f"{MAX_ROOTS_PER_CALL:,} one call computes (24 bytes a root: "
+            f"{K.size * n * 24 / 2**30:.1f} GiB); split the parameter sets into chunks"
+        )
     Kf, Lf, Gf, mf, adm = (v.ravel() for v in (K, L, G, m, admissible))
     out = np.empty((Kf.size, n))
     if np.any(adm):

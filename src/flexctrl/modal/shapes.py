@@ -36,11 +36,15 @@ import numpy as np
 
 from ..errors import ParameterError
 from . import _kernels
-from .roots import _ADMISSIBLE_RTOL, check_groups, wave_numbers
+from .roots import INBOARD_RATIO_MAX, K_RANGE, TIP_GROUP_MAX, _ADMISSIBLE_RTOL, check_groups, check_n_modes, wave_numbers
 
-__all__ = ["ModeShapes", "ModalIntegrals", "mode_shapes", "modal_integrals", "quadrature"]
+__all__ = ["ModeShapes", "ModalIntegrals", "mode_shapes", "modal_integrals", "quadrature", "MAX_SHAPE_MODES"]
 
 _SMALL = 1.0
+#: Largest ``n_modes`` of :func:`mode_shapes` / :func:`modal_integrals`: the shapes are tabulated at
+#: 64 + 1.2 alpha_max ~ 3.8 n_modes quadrature nodes, so memory grows like n_modes^2 (measured peak
+#: ~1 GB at 1000 modes, where the eq. 30 orthonormality error has grown to 2e-12).
+MAX_SHAPE_MODES = 1000
 
 
 def _krylov_all(z: np.ndarray) -> np.ndarray:
@@ -248,21 +252,30 @@ def _tip_matrix(alpha, K, L, G, m) -> np.ndarray:
     b1 = _basis_all(alpha, K, np.array([1.0]))[..., 0]
     a = alpha[:, None]
     B = np.empty((alpha.size, 2, 2))
-    B[:, 0] = (b1[2] - a**3 * G * b1[1] - a**2 * m * b1[0]) / (1.0 + a**3 * G + a**2 * m)
-    B[:, 1] = (b1[3] + a * L * b1[0] + a**2 * m * b1[1]) / (1.0 + a * L + a**2 * m)
+    # rows scaled by their size; |mu| because a signed mu (inboard centre) could zero 1 + a^2 mu
+    B[:, 0] = (b1[2] - a**3 * G * b1[1] - a**2 * m * b1[0]) / (1.0 + a**3 * G + a**2 * abs(m))
+    B[:, 1] = (b1[3] + a * L * b1[0] + a**2 * m * b1[1]) / (1.0 + a * L + a**2 * abs(m))
     return B
 
 
-def mode_shapes(K, Lambda=0.0, Gamma=0.0, mu=0.0, *, n_modes: int,
+_SHAPE_LIMIT_WHY = ("mode shapes are tabulated at ~3.8 n_modes quadrature nodes, so their memory grows like "
+                    "n_modes**2 (about 1 GB at the limit); use wave_numbers for the frequencies alone")
+
+
+def mode_shapes(K, Lambda=None, Gamma=None, mu=None, *, n_modes: int,
                 allow_inadmissible: bool = False) -> ModeShapes:
     """The first ``n_modes`` eq. 30-normalised mode shapes of a link.
 
     Parameters
     ----------
-    K, Lambda, Gamma, mu : float
-        Scalar dimensionless groups (eqs. 9-12); ``K = numpy.inf`` for a clamped base.
+    K : float or DimensionlessGroups
+        Scalar K (eq. 9), ``numpy.inf`` for a clamped base; or all four groups as a
+        :class:`~flexctrl.params.DimensionlessGroups` (then omit the other three).
+    Lambda, Gamma, mu : float, optional
+        Scalar dimensionless groups (eqs. 10-12), 0 when omitted; mu is signed. Types and supported
+        ranges as in :func:`~flexctrl.modal.roots.wave_numbers`.
     n_modes : int
-        Number of modes, >= 1.
+        Number of modes, 1 <= n_modes <= ``MAX_SHAPE_MODES`` = 1000 (memory grows like n_modes^2).
     allow_inadmissible : bool
         As in :func:`~flexctrl.modal.roots.wave_numbers` (a non-physical tip body; the eq. 30
         "norm" may then be indefinite and normalisation fails for such a mode).
@@ -273,6 +286,7 @@ def mode_shapes(K, Lambda=0.0, Gamma=0.0, mu=0.0, *, n_modes: int,
         With ``.alpha``, ``.evaluate(X, derivative)``, the mass and stiffness inner-product
         matrices and the modal integrals.
     """
+    n_modes = check_n_modes(n_modes, limit=MAX_SHAPE_MODES, why=_SHAPE_LIMIT_WHY)
     K, L, G, m, _ = check_groups(K, Lambda, Gamma, mu, allow_inadmissible=allow_inadmissible)
     if K.ndim != 0:
         raise ParameterError(
@@ -412,8 +426,8 @@ def _modal_integrals_kernel(alpha, K, L, G, m, X, W):
         a = alpha[j]
         # the 2x2 tip matrix (eqs. 15-16, rows scaled) and its null vector
         _basis_point(a, K, 1.0, b, tmp)
-        d0 = 1.0 + a**3 * G + a**2 * m
-        d1 = 1.0 + a * L + a**2 * m
+        d0 = 1.0 + a**3 * G + a**2 * abs(m)  # |mu|: see _tip_matrix
+        d1 = 1.0 + a * L + a**2 * abs(m)
         for i in range(2):
             Bm[0, i] = (b[2, i] - a**3 * G * b[1, i] - a**2 * m * b[0, i]) / d0
             Bm[1, i] = (b[3, i] + a * L * b[0, i] + a**2 * m * b[1, i]) / d1
@@ -498,34 +512,43 @@ def _writable_quadrature(n_nodes: int):
     return X.copy(), W.copy()
 
 
-def modal_integrals(K, Lambda=0.0, Gamma=0.0, mu=0.0, *, n_modes: int) -> ModalIntegrals:
+def _lean_groups(K, L, G, m, n_modes) -> bool:
+    """True if the groups can skip :func:`check_groups` (plain floats in the supported range)."""
+    if any(isinstance(v, bool) or not isinstance(v, (float, int)) for v in (K, L, G, m)):
+        return False  # numpy float64 is a float; anything else goes through check_groups
+    if isinstance(n_modes, bool) or not isinstance(n_modes, (int, np.integer)):
+        return False
+    if not (1 <= n_modes <= MAX_SHAPE_MODES and K_RANGE[0] <= K <= K_RANGE[1]):
+        return False
+    if not (0.0 <= L <= TIP_GROUP_MAX and 0.0 <= G <= TIP_GROUP_MAX and L * G >= m * m * (1 - _ADMISSIBLE_RTOL)):
+        return False
+    return m >= 0.0 or (L + G - 2.0 * m) <= INBOARD_RATIO_MAX * (1.0 / 3.0 + L + G + 2.0 * m)
+
+
+def modal_integrals(K, Lambda=None, Gamma=None, mu=None, *, n_modes: int) -> ModalIntegrals:
     """The modal integrals of the first ``n_modes`` eq. 30 modes: :func:`mode_shapes`' numbers, fast.
 
     The lean path of parameter sweeps (a truth plant rebuilt at every sample of joint stiffness):
     the same certified wave numbers, the same bounded basis, normalisation and sign convention as
     :func:`mode_shapes`, evaluated as one compiled kernel (~20 us instead of ~1.5 ms, which is
     numpy call overhead on arrays of a few hundred entries). Agrees with :func:`mode_shapes` to
-    rounding (tested). Only ``0 < K < inf`` with an admissible tip body takes the compiled path;
-    anything else is delegated to :func:`mode_shapes` (same result, same errors).
+    rounding (tested). Only floats with ``0 < K < inf`` and an admissible tip body in the supported
+    range take the compiled path; anything else (a DimensionlessGroups, K = 0 or inf, bad input) is
+    delegated to :func:`mode_shapes` (same result, same errors).
 
     Parameters
     ----------
-    K, Lambda, Gamma, mu : float
-        Scalar dimensionless groups (eqs. 9-12).
+    K, Lambda, Gamma, mu : float, or a DimensionlessGroups as K
+        Scalar dimensionless groups (eqs. 9-12), as in :func:`mode_shapes`; mu is signed.
     n_modes : int
-        Number of modes, >= 1.
+        Number of modes, 1 <= n_modes <= ``MAX_SHAPE_MODES``.
 
     Returns
     -------
     ModalIntegrals
     """
-    try:
-        K, L, G, m = float(K), float(Lambda), float(Gamma), float(mu)
-    except (TypeError, ValueError):
-        K = L = G = m = math.nan
-    lean = (isinstance(n_modes, (int, np.integer)) and not isinstance(n_modes, bool) and n_modes >= 1
-            and 0.0 < K < math.inf and L >= 0.0 and G >= 0.0 and m >= 0.0 and math.isfinite(L + G + m)
-            and L * G >= m * m * (1 - _ADMISSIBLE_RTOL))
+    lean = (Lambda is not None and Gamma is not None and mu is not None
+            and _lean_groups(K, Lambda, Gamma, mu, n_modes))
     if not lean:
         ms = mode_shapes(K, Lambda, Gamma, mu, n_modes=n_modes)
         ipp = 0.5 * (ms.int_phi_phi + ms.int_phi_phi.T)
@@ -533,6 +556,7 @@ def modal_integrals(K, Lambda=0.0, Gamma=0.0, mu=0.0, *, n_modes: int) -> ModalI
                               phi_tip=ms.phi_tip, dphi_tip=ms.dphi_tip, dphi_base=ms.dphi_base,
                               ddphi_base=ms.ddphi_base)
     n = int(n_modes)
+    K, L, G, m = float(K), float(Lambda), float(Gamma), float(mu)
     one = np.ones(1)
     alpha = _kernels.solve_serial(K * one, L * one, G * one, m * one, n)[0][0]
     X, W = _writable_quadrature(64 + int(math.ceil(1.2 * float(alpha[-1]))))

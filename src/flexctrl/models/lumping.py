@@ -116,7 +116,7 @@ def lumped_tip_bodies(arm: Arm, policy: LumpingPolicy | None = None) -> tuple[Ti
     for i in range(n):
         mass, moment, inertia = _bodies_beyond(arm, i, angles)
         md = float(moment[0]) if policy.include_first_moment else 0.0
-        # A centre of mass behind the tip (md < 0) is outside the seed's mu >= 0 range: drop it.
-        md = max(md, 0.0)
+        # signed: a distal centre of mass inboard of the tip (a folded configuration, a payload
+        # with a negative offset) gives md < 0, which eqs. 24-25 and the count handle
         bodies.append(TipBody(mass=mass, inertia=inertia, first_moment=md))
     return tuple(bodies)
