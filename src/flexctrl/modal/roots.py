@@ -50,7 +50,7 @@ __all__ = [
 _ADMISSIBLE_RTOL = 1e-12
 
 #: Largest ``n_modes`` per parameter set. At alpha ~ n pi = 3.1e6 the roots are still ~pi apart
-#: against an ulp of 4.7e-10 and the count certifies them (docs/numerics.md section 8); a million
+#: against an ulp of 4.7e-10 and the count certifies them (docs/numerics.md section 6); a million
 #: roots of one set take ~1.3 s and 24 MB.
 MAX_N_MODES = 1_000_000
 #: Largest number of roots (parameter sets x n_modes) one call computes: the result and its
@@ -141,40 +141,45 @@ def _unpack_groups(K, Lambda, Gamma, mu):
 
 
 def _first(arr: np.ndarray, bad: np.ndarray) -> float:
-    return float(arr[bad].flat[0])
+    return float(np.asarray(arr)[bad].flat[0])
 
 
 def _check_ranges(K, L, G, m) -> None:
-    """The value checks of :func:`check_groups` (arrays already real and broadcast)."""
-    bad = np.isnan(K) | (K < 0)
-    if np.any(bad):
-        raise ParameterError(f"K must lie in [0, inf], got {_first(K, bad)!r}; use K=numpy.inf for a clamped base")
+    """The value checks of :func:`check_groups`, on each real array before broadcasting.
+
+    One combined test per group on the fast path (sweeps pass 1e4-element arrays); the
+    diagnosis of what is wrong runs only on the error path.
+    """
     lo, hi = K_RANGE
-    bad = (K > 0) & np.isfinite(K) & ((K < lo) | (K > hi))
-    if np.any(bad):
+    ok = (K == 0) | (K == math.inf) | ((K >= lo) & (K <= hi))
+    if not np.all(ok):
+        v = _first(K, ~ok)
+        if math.isnan(v) or v < 0:
+            raise ParameterError(f"K must lie in [0, inf], got {v!r}; use K=numpy.inf for a clamped base")
         raise ParameterError(
-            f"K={_first(K, bad)!r} is outside the supported range: K must be 0 (pinned), numpy.inf "
+            f"K={v!r} is outside the supported range: K must be 0 (pinned), numpy.inf "
             f"(clamped) or in [{lo:g}, {hi:g}], where the solver is certified in double precision; "
             f"model a weaker joint as pinned (K=0) and a stiffer one as clamped (K=numpy.inf)"
         )
     for name, arr in (("Lambda", L), ("Gamma", G)):
-        bad = ~np.isfinite(arr) | (arr < 0)
-        if np.any(bad):
-            raise ParameterError(f"{name} must lie in [0, inf), got {_first(arr, bad)!r}")
-        bad = arr > TIP_GROUP_MAX
-        if np.any(bad):
-            raise ParameterError(
-                f"{name}={_first(arr, bad)!r} exceeds the supported maximum {TIP_GROUP_MAX:g}: a tip body "
-                f"{TIP_GROUP_MAX:g} times the link's mass (inertia) drives the lowest wave numbers towards "
-                f"alpha^4 ~ 1/{name}, where the frequency equation's terms leave the double range; "
-                "model such a link as rigid"
-            )
-    bad = ~np.isfinite(m)
-    if np.any(bad):
-        raise ParameterError(f"mu must be finite, got {_first(m, bad)!r}")
-    bad = np.abs(m) > TIP_GROUP_MAX
-    if np.any(bad):
-        raise ParameterError(f"|mu|={abs(_first(m, bad))!r} exceeds the supported maximum {TIP_GROUP_MAX:g}")
+        ok = (arr >= 0) & (arr <= TIP_GROUP_MAX)
+        if np.all(ok):
+            continue
+        v = _first(arr, ~ok)
+        if not (math.isfinite(v) and v >= 0):
+            raise ParameterError(f"{name} must lie in [0, inf), got {v!r}")
+        raise ParameterError(
+            f"{name}={v!r} exceeds the supported maximum {TIP_GROUP_MAX:g}: a tip body "
+            f"{TIP_GROUP_MAX:g} times the link's mass (inertia) drives the lowest wave numbers towards "
+            f"alpha^4 ~ 1/{name}, where the frequency equation's terms leave the double range; "
+            "model such a link as rigid"
+        )
+    ok = np.abs(m) <= TIP_GROUP_MAX
+    if not np.all(ok):
+        v = _first(m, ~ok)
+        if not math.isfinite(v):
+            raise ParameterError(f"mu must be finite, got {v!r}")
+        raise ParameterError(f"|mu|={abs(v)!r} exceeds the supported maximum {TIP_GROUP_MAX:g}")
 
 
 def check_groups(K, Lambda=None, Gamma=None, mu=None, *, allow_inadmissible: bool = False):
@@ -205,12 +210,13 @@ def check_groups(K, Lambda=None, Gamma=None, mu=None, *, allow_inadmissible: boo
         NaN, negative (``mu`` may be negative), infinite (only K may be ``inf``), or outside the
         supported range: K in {0, inf} or ``K_RANGE``; Lambda, Gamma, |mu| <= ``TIP_GROUP_MAX``;
         an inboard body (mu < 0) with (Lambda + Gamma + 2|mu|) / (1/3 + Lambda + Gamma + 2 mu)
-        <= ``INBOARD_RATIO_MAX`` (docs/numerics.md section 8).
+        <= ``INBOARD_RATIO_MAX`` (docs/numerics.md section 6).
     InadmissibleTipBodyError
         ``Lambda * Gamma < mu**2`` somewhere and ``allow_inadmissible`` is false.
     """
     values = _unpack_groups(K, Lambda, Gamma, mu)
     arrays = [_real_array(name, v) for name, v in zip(("K", "Lambda", "Gamma", "mu"), values)]
+    _check_ranges(*arrays)
     try:
         K, L, G, m = np.broadcast_arrays(*arrays)
     except ValueError:
@@ -218,7 +224,6 @@ def check_groups(K, Lambda=None, Gamma=None, mu=None, *, allow_inadmissible: boo
             "K, Lambda, Gamma and mu must broadcast to one shape, got shapes "
             + ", ".join(str(a.shape) for a in arrays)
         ) from None
-    _check_ranges(K, L, G, m)
     admissible = L * G >= m * m * (1 - _ADMISSIBLE_RTOL)
     if not allow_inadmissible and not np.all(admissible):
         i = np.flatnonzero(~admissible.ravel())[0]
@@ -338,7 +343,7 @@ def wave_numbers(K, Lambda=None, Gamma=None, mu=None, *, n_modes: int,
     ParameterError
         A group of the wrong type, negative (except mu), non-finite (except K = inf) or outside
         the supported range above; ``n_modes`` not an int, < 1 or past its limits. The ranges are
-        where the count certifies every root in double precision (docs/numerics.md section 8).
+        where the count certifies every root in double precision (docs/numerics.md section 6).
     InadmissibleTipBodyError
         An inadmissible tip body without ``allow_inadmissible=True``.
 
