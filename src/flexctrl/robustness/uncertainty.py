@@ -168,8 +168,9 @@ class Uncertainty:
     def box(self, arm: Arm, k: float = 1.0) -> tuple[np.ndarray, np.ndarray]:
         """The ranges scaled by ``k`` about the nominal: [p0 - k (p0 - low), p0 + k (high - p0)].
 
-        Lower ends of positive parameters are kept above 0 (clamped to 1e-12 of the nominal);
-        damping ratios stay in [0, 1).
+        Lower ends of positive parameters are kept above 0 (clamped to 1e-12 of the nominal); payload
+        mass and inertia stay >= 0, damping ratios in [0, 1); the payload offset is signed (an inboard
+        centre of mass is admissible) and is not clamped.
         """
         if not (math.isfinite(k) and k >= 0):
             raise ParameterError(f"box scale k must be finite and >= 0, got {k!r}")
@@ -180,7 +181,9 @@ class Uncertainty:
             kind = _parse(name)[0]
             if kind == "damping_ratio":
                 lo[i], hi[i] = max(lo[i], 0.0), min(hi[i], 1.0 - 1e-9)
-            elif kind in ("payload_offset", "payload_mass", "payload_inertia"):
+            elif kind == "payload_offset":
+                continue
+            elif kind in ("payload_mass", "payload_inertia"):
                 lo[i] = max(lo[i], 0.0)
             else:
                 lo[i] = max(lo[i], 1e-12 * p0[i])
