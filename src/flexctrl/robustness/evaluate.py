@@ -20,7 +20,7 @@ from scipy.linalg.lapack import dgeev as _dgeev
 from ..controllers.base import LinearController
 from ..simulation import metrics as run_metrics
 from ..simulation import simulate
-from .truth import TruthPlants
+from .truth import TruthPlants, sample_column, sample_items
 
 __all__ = ["evaluate_sample", "loop_at_input", "loop_margins"]
 
@@ -183,8 +183,18 @@ def _eigvals(A: np.ndarray) -> np.ndarray:
     """Eigenvalues by LAPACK dgeev directly (no eigenvectors; what numpy does, minus its overhead)."""
     wr, wi, _, _, info = _dgeev(A, compute_vl=0, compute_vr=0, overwrite_a=1)
     if info != 0:  # pragma: no cover - the QR algorithm failed to converge
-        return np.linalg.eigvals(A)
+        return np.linalg.eigvals(A).astype(complex)
     return wr + 1j * wi
+
+
+def _pole_columns(z: np.ndarray, dt: float) -> dict:
+    """stable, spectral_radius, spectral_abscissa, least_damping of the sampled loop's poles z."""
+    rho = float(np.max(np.abs(z)))
+    with np.errstate(divide="ignore"):  # a pole at z = 0 (deadbeat) is s = -inf: infinitely damped
+        s = np.log(z) / dt  # z is complex (from _eigvals)
+    osc = s[np.abs(s.imag) > 1e-6]
+    return dict(stable=bool(rho < 1.0), spectral_radius=rho, spectral_abscissa=float(np.max(s.real)),
+                least_damping=float(np.min(-osc.real / np.abs(osc))) if osc.size else math.inf)
 
 
 def _eigen_part(controller: LinearController, plants: TruthPlants, stiffness: dict):
@@ -195,13 +205,8 @@ def _eigen_part(controller: LinearController, plants: TruthPlants, stiffness: di
     rows = [plants.output_names.index(s) for s in controller.sensors]
     Cs = C[rows]
     z = _eigvals(_loop_matrix(controller, Ad, Bd, Cs))
-    rho = float(np.max(np.abs(z)))
-    with np.errstate(divide="ignore"):  # a pole at z = 0 (deadbeat) is s = -inf: infinitely damped
-        s = np.log(z.astype(complex)) / controller.dt
-    osc = s[np.abs(s.imag) > 1e-6]
-    row = {f"sigma{j + 1}": float(v) for j, v in sorted(stiffness.items())}
-    row.update(stable=bool(rho < 1.0), spectral_radius=rho, spectral_abscissa=float(np.max(s.real)),
-               least_damping=float(np.min(-osc.real / np.abs(osc))) if osc.size else math.inf)
+    row = {sample_column(k): float(v) for k, v in sample_items(stiffness)}
+    row.update(_pole_columns(z, controller.dt))
     return row, z, Ad, Bd, Cs
 
 
@@ -218,7 +223,7 @@ def _other_parts(controller, plants, stiffness, row, Ad, Bd, Cs, *, margins, man
         keys = [f"settling_time{i + 1}" for i in range(n)] + ["residual_vibration", "tip_error_rms"] + \
                [f"peak_torque{i + 1}" for i in range(n)]
         if row["stable"]:
-            res = simulate(controller, plants.plant(stiffness), t_final=t_final or 3 * maneuver.duration + 1.0,
+            res = simulate(controller, plants.linear_plant(stiffness), t_final=t_final or 3 * maneuver.duration + 1.0,
                            reference=maneuver, torque_limit=torque_limit)
             m = run_metrics(res, goal=maneuver.goal, t_move=maneuver.duration)
             vals = list(m.settling_time) + [m.residual_vibration, m.tip_error_rms] + list(m.peak_torque)

@@ -63,7 +63,8 @@ from ..maneuver import Maneuver
 from .evaluate import _eigen_part, _other_parts
 from .interval import stability_interval
 from .results import ResultsFile, SweepResult, _dumps
-from .truth import TruthPlants
+from .truth import TruthPlants, sample_column, sample_items
+from .uncertainty import parameter_value
 
 __all__ = ["LogNormal", "Uniform", "sweep_1d", "sweep_2d", "monte_carlo", "shaper_sweep", "process_pool",
            "blas_threads"]
@@ -443,7 +444,7 @@ def _evaluate_one(spec: _Spec, plants: TruthPlants, index: int, values) -> dict:
         row.update(r)
     else:
         z = None
-        row.update({f"sigma{j + 1}": v for j, v in sorted(stiffness.items())})
+        row.update({sample_column(j): v for j, v in sample_items(stiffness)})
     if spec.shapers:
         modes = _true_modes(spec, plants, stiffness, z, row.get("stable", True))
         row.update(_shaper_columns(spec, modes))
@@ -556,6 +557,11 @@ def _check_range(arm, joint, rng, name="stiffness_range"):
             f"point); widen it, e.g. ({min(lo, s0 / 2):g}, {max(hi, s0 * 2):g})"
         )
     return lo, hi
+
+
+def _nominal_value(arm, key) -> float:
+    """Nominal value of a sample key: a joint index's stiffness, or a named parameter's value."""
+    return parameter_value(arm, key) if isinstance(key, str) else arm.links[key].joint_stiffness
 
 
 def _check_count(name, n, minimum=1):
@@ -683,7 +689,7 @@ def _run(*, kind, label, controller, arm, joints, stiffness, n_modes_truth, conf
                     raise ParameterError(f"results: {store.path!r} holds an invalid or repeated sample index {k!r}; "
                                          "the file is corrupt: delete it or pass a new path")
                 for c, j in enumerate(joints):
-                    if row.get(f"sigma{j + 1}") != float(stiffness[k, c]):
+                    if row.get(sample_column(j)) != float(stiffness[k, c]):
                         store.close()
                         raise ParameterError(f"results: row {k} of {store.path!r} has another stiffness than this "
                                              "sweep's sample; the file is corrupt: delete it or pass a new path")
@@ -749,7 +755,7 @@ def _run(*, kind, label, controller, arm, joints, stiffness, n_modes_truth, conf
 
     rows = tuple(done[k] for k in range(n))
     return SweepResult(kind=kind, rows=rows, joints=tuple(joints),
-                       nominal=tuple(arm.links[j].joint_stiffness for j in joints), stiffness=stiffness,
+                       nominal=tuple(_nominal_value(arm, j) for j in joints), stiffness=stiffness,
                        identity=identity, arguments=desc, grid_shape=grid_shape, interval=interval,
                        controller_name=controller.name if controller is not None else "",
                        path=None if results is None else os.fspath(results), n_computed=n - n_resumed,

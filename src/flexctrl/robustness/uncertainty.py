@@ -186,6 +186,46 @@ class Uncertainty:
                 lo[i] = max(lo[i], 1e-12 * p0[i])
         return lo, hi
 
+    def scale_of(self, arm: Arm, values) -> float:
+        """The smallest box scale k with ``values`` (shape (n,), ordered as :attr:`names`) in ``box(arm, k)``.
+
+        k = max_i (p0_i - v_i) / (p0_i - low_i) for v_i below the nominal p0_i, (v_i - p0_i) /
+        (high_i - p0_i) above it (a side of zero width counts as infinitely far when v moves
+        that way); the inverse of :meth:`box` before its positivity clamps.
+        """
+        v = np.asarray(values, float).ravel()
+        if v.shape != (len(self.names),):
+            raise ParameterError(f"values must hold {len(self.names)} numbers ordered as {list(self.names)}, "
+                                 f"got shape {v.shape}")
+        p0 = self.nominal(arm)
+        k = 0.0
+        for vi, p, lo, hi in zip(v, p0, self.lower, self.upper):
+            if vi == p:
+                continue
+            width = (p - lo) if vi < p else (hi - p)
+            k = max(k, abs(vi - p) / width if width > 0 else math.inf)
+        return k
+
+    def sample(self, arm: Arm, n: int, rng: np.random.Generator) -> np.ndarray:
+        """``n`` Monte Carlo draws, shape (n, len(names)): parameter by parameter in :attr:`names` order.
+
+        Each parameter is drawn ``n`` times from its distribution (a ``LogNormal`` median defaults
+        to the nominal value in ``arm``), or uniformly on its range if it has none.
+        """
+        if isinstance(n, bool) or not isinstance(n, (int, np.integer)) or n < 1:
+            raise ParameterError(f"the number of samples must be an integer >= 1, got {n!r}")
+        cols = []
+        for name, (lo, hi) in self.ranges.items():
+            dist = self.distributions.get(name)
+            if dist is None:
+                cols.append(rng.uniform(lo, hi, int(n)))
+            elif callable(getattr(dist, "_draw", None)):
+                cols.append(np.asarray(dist._draw(rng, int(n), parameter_value(arm, name)), float))
+            else:
+                raise ParameterError(f"Uncertainty.distributions[{name!r}] must be a LogNormal(...) or "
+                                     f"Uniform(...) (flexctrl.robustness.sweeps), got {type(dist).__name__}")
+        return np.column_stack(cols)
+
     def apply(self, arm: Arm, values) -> Arm:
         """``arm`` with the parameters set to ``values`` (shape (n,), ordered as :attr:`names`)."""
         values = np.asarray(values, float).ravel()
