@@ -314,6 +314,12 @@ def _search(problem: _Problem, scale, *, n_samples, n_starts, seed, vertices, ma
             u0 = (cand[i][scaled] - lo[scaled]) / width[scaled]
             scipy.optimize.minimize(fun, u0, method="Powell", bounds=[(0.0, 1.0)] * int(scaled.sum()),
                                     options={"maxfev": int(max_evaluations), "xtol": 1e-6, "ftol": 1e-10})
+        # Powell stops within its tolerance of a face the worst case presses against: try the faces
+        u = (best["v"][scaled] - lo[scaled]) / width[scaled]
+        near = np.flatnonzero((u < 1e-3) | (u > 1 - 1e-3))
+        if near.size:
+            fun(np.where(u < 0.5, np.where(np.isin(np.arange(u.size), near), 0.0, u),
+                         np.where(np.isin(np.arange(u.size), near), 1.0, u)))
     v = best["v"]
     assert best["zeta"] <= mc_worst  # by construction: the least value ever evaluated
     tol = 1e-9 * np.where(width > 0, width, 1.0)
