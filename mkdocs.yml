@@ -118,6 +118,8 @@ nav:
           - flexctrl.robustness.evaluate: api/flexctrl.robustness.evaluate.md
           - flexctrl.robustness.sweeps: api/flexctrl.robustness.sweeps.md
           - flexctrl.robustness.results: api/flexctrl.robustness.results.md
+          - flexctrl.robustness.uncertainty: api/flexctrl.robustness.uncertainty.md
+          - flexctrl.robustness.uncertain_analysis: api/flexctrl.robustness.uncertain_analysis.md
           - flexctrl.robustness.plots: api/flexctrl.robustness.plots.md
       - Design files:
           - flexctrl.design: api/flexctrl.design.md
