@@ -23,7 +23,15 @@ per link (sensors theta1, theta2, joint_deflection1, joint_deflection2): one row
    arm with the new stiffness, ``control.c2d``, eigenvalues), and the largest difference of their
    closed-loop spectral radii.
 
-Target: >= 500 samples/s per core; near-linear scaling with workers.
+5. Before/after (issue 14), in the same run: the per-sample path as it was before issue 14
+   (``baseline_eigen_row`` below, a verbatim copy of the old ``evaluate_sample(margins=False)``
+   body: numpy Cholesky and inverse, a CasADi buffer made per call, the x-coordinate transforms)
+   against today's ``evaluate_sample`` and today's serial sweep (chunks evaluated as stacks); and
+   the manoeuvre path of a sample: the old truth plant (``TruthPlants.plant``, a CasADi rebuild of
+   the coupled model) against ``TruthPlants.linear_plant`` (the fast matrices), each followed by
+   the same simulation and metrics.
+
+Target: >= 2000 samples/s per core (issue 14; issue 5 asked 500); near-linear scaling with workers.
 Prints a table, then one line of JSON with the figures.
 """
 
@@ -36,8 +44,11 @@ import sys
 import time
 from pathlib import Path
 
+import math
+
 import control
 import numpy as np
+import scipy.linalg
 
 import flexctrl
 from flexctrl.controllers.lqr import lqg, lqr_design
@@ -47,6 +58,7 @@ from flexctrl.models.linearize import coupled_model
 from flexctrl.robustness import TruthPlants, blas_threads, evaluate_sample, process_pool, sweep_1d
 from flexctrl.robustness.closed_loop import closed_loop_matrix
 from flexctrl.robustness.evaluate import _eigvals, _loop_matrix
+from flexctrl.simulation import Maneuver, metrics, simulate
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
 from arms import two_link_arm  # noqa: E402 - the arm the tests verify is the arm measured here
@@ -66,6 +78,78 @@ def make_lqg(arm, configuration=(0.0, 0.0)):
     d = lqr_design(design, {"theta1": 400.0, "theta2": 400.0, "tip_deflection1": 1e3, "tip_deflection2": 1e3},
                    1.0, dt=DT)
     return lqg(d, sensors=["theta1", "theta2", "joint_deflection1", "joint_deflection2"])
+
+
+# ---- the per-sample path before issue 14 (the baseline), copied verbatim from that version -----
+
+
+def _baseline_raw(plants, stiffness):
+    p, omegas = plants._parameters(stiffness)
+    nq, nx = plants.n_q, 2 * plants.n_q
+    Mt, Kt, Ct = np.empty((nq, nq)), np.empty((nq, nq)), np.empty((nx, plants._ny))
+    q0 = plants._operating_point(p)
+    buf, run = plants._mkc_fn.buffer()
+    buf.set_arg(0, memoryview(p))
+    buf.set_arg(1, memoryview(q0))
+    buf.set_res(0, memoryview(Mt))
+    buf.set_res(1, memoryview(Kt))
+    buf.set_res(2, memoryview(Ct))
+    run()
+    M = 0.5 * (Mt + Mt.T)
+    K = 0.5 * (Kt + Kt.T)
+    d = plants._d0.copy()
+    for j, om in omegas.items():
+        off, m, link = plants._link_offset[j], plants.n_modes[j], plants.arm.links[j]
+        d[off:off + m] = 2.0 * link.damping_ratio * om * link.mass
+    return M, d, K, Ct.T
+
+
+def _baseline_discrete_similar(plants, stiffness, dt):
+    M, d, K, C = _baseline_raw(plants, stiffness)
+    nq, n, nu = plants.n_q, 2 * plants.n_q, plants.arm.n_links
+    L = np.linalg.cholesky(M)
+    Li = np.linalg.inv(L)
+    Ks = Li @ K @ Li.T
+    Ds = (Li * d) @ Li.T
+    c = math.sqrt(max(float(np.max(np.diag(Ks))), 1.0))
+    E = np.zeros((n + nu, n + nu))
+    E[:nq, nq:n] = np.eye(nq) * (c * dt)
+    E[nq:n, :nq] = Ks * (-dt / c)
+    E[nq:n, nq:n] = Ds * (-dt)
+    E[nq:n, n:] = Li[:, :nu] * (dt / c)
+    F = scipy.linalg.expm(E)
+    Tl = np.zeros((n, n))
+    Tl[:nq, :nq] = Li.T
+    Tl[nq:, nq:] = Li.T * c
+    Tr = np.zeros((n, n))
+    Tr[:nq, :nq] = L.T
+    Tr[nq:, nq:] = L.T / c
+    return F[:n, :n], F[:n, n:], C @ Tl
+
+
+def baseline_eigen_row(controller, plants, stiffness):
+    """One eigen-analysis row exactly as ``evaluate_sample(margins=False)`` computed it before issue 14."""
+    Ad, Bd, C = _baseline_discrete_similar(plants, stiffness, controller.dt)
+    rows = [plants.output_names.index(s) for s in controller.sensors]
+    Cs = C[rows]
+    z = _eigvals(_loop_matrix(controller, Ad, Bd, Cs))
+    rho = float(np.max(np.abs(z)))
+    with np.errstate(divide="ignore"):
+        s = np.log(z.astype(complex)) / controller.dt
+    osc = s[np.abs(s.imag) > 1e-6]
+    row = {f"sigma{j + 1}": float(v) for j, v in sorted(stiffness.items())}
+    row.update(stable=bool(rho < 1.0), spectral_radius=rho, spectral_abscissa=float(np.max(s.real)),
+               least_damping=float(np.min(-osc.real / np.abs(osc))) if osc.size else math.inf)
+    return row
+
+
+def _max_rel_diff(rows_a, rows_b, keys=("spectral_radius", "least_damping", "spectral_abscissa")):
+    out = {}
+    for k in keys:
+        a = np.array([r[k] for r in rows_a])
+        b = np.array([r[k] for r in rows_b])
+        out[k] = float(np.max(np.abs(a - b) / np.abs(a)))
+    return out
 
 
 def cpu_us(fn, n=200, reps=5):
@@ -199,6 +283,44 @@ def main() -> None:
     assert par.n_samples == N_PARALLEL and serial.n_samples == N_SERIAL
     load = os.getloadavg()
 
+    # ---- before/after (issue 14), same run, interleaved best-of-3 ------------------------------------
+    s_ab = np.geomspace(20.0, 2000.0, N_SERIAL)
+    with blas_threads(1):
+        old_rows = [baseline_eigen_row(ctrl, plants, {0: v}) for v in s_ab[:200]]
+        new_rows = [evaluate_sample(ctrl, plants, {0: v}, margins=False) for v in s_ab[:200]]
+        sweep_rows = sweep_1d(ctrl, arm, n_points=N_SERIAL, **kw).rows[:200]
+        diff_sample = _max_rel_diff(old_rows, new_rows)
+        diff_sweep = _max_rel_diff(old_rows, [r for r in sweep_rows][:200])
+        rate_old = rate_new_sample = rate_new_sweep = 0.0
+        for _ in range(3):
+            c0 = time.process_time()
+            for v in s_ab:
+                baseline_eigen_row(ctrl, plants, {0: v})
+            rate_old = max(rate_old, N_SERIAL / (time.process_time() - c0))
+            c0 = time.process_time()
+            for v in s_ab:
+                evaluate_sample(ctrl, plants, {0: v}, margins=False)
+            rate_new_sample = max(rate_new_sample, N_SERIAL / (time.process_time() - c0))
+            c0 = time.process_time()
+            sweep_1d(ctrl, arm, n_points=N_SERIAL, **kw)
+            rate_new_sweep = max(rate_new_sweep, N_SERIAL / (time.process_time() - c0))
+        # the manoeuvre path of one sample: the truth plant handed to simulate, then the run itself
+        man = Maneuver(start=(0.0, 0.0), goal=(0.2, -0.1), duration=0.3)
+        t_plant_old = cpu_us(lambda k: plants.plant({0: sig[k % 997]}), n=10, reps=3)
+        t_plant_new = cpu_us(lambda k: plants.linear_plant({0: sig[k % 997]}), n=10, reps=3)
+
+        def run_metrics(P):
+            r = simulate(ctrl, P, t_final=1.3, reference=man)
+            return metrics(r, goal=man.goal, t_move=man.duration)
+
+        t_man_old = cpu_us(lambda k: run_metrics(plants.plant({0: sig[k % 997]})), n=5, reps=3)
+        t_man_new = cpu_us(lambda k: run_metrics(plants.linear_plant({0: sig[k % 997]})), n=5, reps=3)
+        m_old, m_new = run_metrics(plants.plant({0: 150.0})), run_metrics(plants.linear_plant({0: 150.0}))
+        man_diff = max(abs(a - b) / max(abs(a), 1e-300) for a, b in
+                       zip(list(m_old.peak_torque) + [m_old.residual_vibration, m_old.tip_error_rms],
+                           list(m_new.peak_torque) + [m_new.residual_vibration, m_new.tip_error_rms]))
+        man_settling_equal = m_old.settling_time == m_new.settling_time
+
     print(f"eigen-analysis sample: two-link arm, truth {N_TRUTH}+{N_TRUTH} modes ({2 * plants.n_q} states), "
           f"LQG on 2+2 modes ({ctrl.Ac.shape[0]} states), closed loop {Acl.shape[0]} states")
     print(f"{'stage (one core, CPU time)':48s} {'us':>9s}")
@@ -217,6 +339,15 @@ def main() -> None:
           f"{100 * cpu_share:.0f} % of 2 cores; per-CPU efficiency vs serial {efficiency:.2f})")
     print(f"with gravity, one core: evaluate_sample {t_grav:.0f} us ({1e6 / t_grav:.0f} samples/s); full rebuild it "
           f"replaces {t_grav_ref:.0f} us ({t_grav_ref / t_grav:.0f}x); max |spectral radius difference| {grav_err:.1e}")
+    print("before/after issue 14 (one core, CPU time, best of 3, same samples):")
+    print(f"  {'old per-sample path (baseline)':36s} {rate_old:10.1f} samples/s")
+    print(f"  {'evaluate_sample (per sample)':36s} {rate_new_sample:10.1f} samples/s  ({rate_new_sample / rate_old:.2f}x)")
+    print(f"  {'sweep_1d serial (chunks as stacks)':36s} {rate_new_sweep:10.1f} samples/s  ({rate_new_sweep / rate_old:.2f}x)"
+          f"   target 2000")
+    print(f"  max rel. difference to the baseline: per sample {diff_sample}, sweep {diff_sweep}")
+    print(f"  manoeuvre sample: truth plant {t_plant_old / 1e3:.1f} ms (CasADi rebuild) -> {t_plant_new / 1e3:.2f} ms "
+          f"(linear_plant); with the {1.3:.1f} s run and metrics {t_man_old / 1e3:.1f} -> {t_man_new / 1e3:.1f} ms; "
+          f"metrics max rel. diff {man_diff:.1e}, settling times equal: {man_settling_equal}")
     print(f"load average (1, 5, 15 min): {load[0]:.2f} {load[1]:.2f} {load[2]:.2f} on {os.cpu_count()} cores")
     print(json.dumps({
         "benchmark": "robustness_eigen_sweep",
@@ -228,7 +359,17 @@ def main() -> None:
         "samples_per_worker_cpu_s": round(rate_par_per_worker_cpu, 1),
         "workers_cpu_share_of_2_cores": round(cpu_share, 3),
         "parallel_efficiency_per_cpu_second": round(efficiency, 3),
-        "target_samples_per_s_per_core": 500,
+        "target_samples_per_s_per_core": 2000,
+        "before_after": {
+            "baseline_old_path_samples_per_s_cpu": round(rate_old, 1),
+            "evaluate_sample_samples_per_s_cpu": round(rate_new_sample, 1),
+            "sweep_serial_samples_per_s_cpu": round(rate_new_sweep, 1),
+            "speedup_sweep_vs_baseline": round(rate_new_sweep / rate_old, 3),
+            "max_rel_diff_per_sample": diff_sample, "max_rel_diff_sweep": diff_sweep,
+            "maneuver_plant_ms_old": round(t_plant_old / 1e3, 3), "maneuver_plant_ms_new": round(t_plant_new / 1e3, 3),
+            "maneuver_sample_ms_old": round(t_man_old / 1e3, 2), "maneuver_sample_ms_new": round(t_man_new / 1e3, 2),
+            "maneuver_metrics_max_rel_diff": float(man_diff), "maneuver_settling_times_equal": bool(man_settling_equal),
+        },
         "stage_us": {k: round(v, 1) for k, v in stages.items()},
         "reference_stage_us": {k: round(v, 1) for k, v in ref.items()},
         "gravity_sample_us": round(t_grav, 1), "gravity_full_rebuild_us": round(t_grav_ref, 1),

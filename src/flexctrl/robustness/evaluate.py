@@ -210,6 +210,40 @@ def _eigen_part(controller: LinearController, plants: TruthPlants, stiffness: di
     return row, z, Ad, Bd, Cs
 
 
+def _eigen_rows(controller: LinearController, plants: TruthPlants, samples) -> tuple[list, np.ndarray]:
+    """The stability columns of many samples at once (the sweeps' eigen-only fast path), and the poles.
+
+    The rows of :func:`_eigen_part` (equal to rounding), with the truth plants discretised as a
+    stack (:meth:`TruthPlants.discrete_similar_batch`), the loop matrices assembled as a stack
+    and their eigenvalues from one batched LAPACK call: per-call overheads paid once per chunk.
+    """
+    Ad, Bd, C = plants.discrete_similar_batch(samples, controller.dt)
+    rows = [plants.output_names.index(s) for s in controller.sensors]
+    Cs = C[:, rows]
+    n, nc = Ad.shape[1], controller.Ac.shape[0]
+    Dcy = controller.Dc[:, :len(rows)]
+    A = np.empty((Ad.shape[0], n + nc, n + nc))
+    A[:, :n, :n] = Ad + Bd @ (Dcy @ Cs) if Dcy.any() else Ad
+    A[:, :n, n:] = Bd @ controller.Cc
+    A[:, n:, :n] = controller.Bc[:, :len(rows)] @ Cs
+    A[:, n:, n:] = controller.Ac
+    z = np.linalg.eigvals(A).astype(complex)
+    # the columns of _pole_columns, elementwise the same operations, on the whole stack at once
+    rho = np.max(np.abs(z), axis=1)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        s = np.log(z) / controller.dt
+        zeta = np.where(np.abs(s.imag) > 1e-6, -s.real / np.abs(s), np.inf)
+    abscissa = np.max(s.real, axis=1)
+    least = np.min(zeta, axis=1)
+    out = []
+    for k, sample in enumerate(samples):
+        row = {sample_column(key): float(v) for key, v in sample_items(sample)}
+        row.update(stable=bool(rho[k] < 1.0), spectral_radius=float(rho[k]), spectral_abscissa=float(abscissa[k]),
+                   least_damping=float(least[k]))
+        out.append(row)
+    return out, z
+
+
 def _other_parts(controller, plants, stiffness, row, Ad, Bd, Cs, *, margins, maneuver, t_final, torque_limit):
     n = controller.n_joints
     if margins:

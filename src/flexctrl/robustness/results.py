@@ -218,17 +218,19 @@ class SweepResult:
     Attributes
     ----------
     kind : str
-        ``"1d"``, ``"2d"``, ``"monte_carlo"`` or ``"shaper"``.
+        ``"1d"``, ``"2d"``, ``"monte_carlo"``, ``"shaper"`` or ``"uncertainty"``
+        (:func:`~flexctrl.robustness.uncertain_analysis.uncertainty_monte_carlo`).
     rows : tuple of dict
         One row per sample, sorted by ``index`` (the columns are described in
         :func:`~flexctrl.robustness.evaluate_sample`; sweeps add ``index``, ``seed`` and the
         shaper columns ``shaper_<name>``, ``shaper_<name>_V<k>``, ``shaper_<name>_omega<k>``).
-    joints : tuple of int
-        0-based indices of the joints whose stiffness varies.
+    joints : tuple of int or of str
+        0-based indices of the joints whose stiffness varies (columns ``sigma<j>``); for
+        ``kind="uncertainty"`` the names of the uncertain parameters (columns of those names).
     nominal : tuple of float
-        Their design stiffnesses sigma_0 [N m/rad].
+        Their design values (stiffnesses sigma_0 [N m/rad], or the parameters' nominal values).
     stiffness : numpy.ndarray, shape (n_samples, len(joints))
-        The samples [N m/rad], row k is sample ``index`` k.
+        The samples (N m/rad, or the parameters' SI units), row k is sample ``index`` k.
     identity : str
         SHA-256 of the sweep's arguments (the results file's header holds it).
     arguments : dict

@@ -60,7 +60,7 @@ from ..errors import ParameterError
 from ..modal.roots import wave_numbers
 from ..params import Arm, dimensionless_groups
 from ..maneuver import Maneuver
-from .evaluate import _eigen_part, _other_parts
+from .evaluate import _eigen_part, _eigen_rows, _other_parts
 from .interval import stability_interval
 from .results import ResultsFile, SweepResult, _dumps
 from .truth import TruthPlants, sample_column, sample_items
@@ -456,7 +456,26 @@ def _evaluate_chunk(spec: _Spec, indices, values) -> list:
     if os.getpid() != spec.parent_pid:
         _limit_worker_threads()
     plants = _plants_for(spec)
+    if spec.controller is not None and not spec.margins and spec.maneuver is None and \
+            not getattr(spec, "delay", 0):  # the eigen-only rows of a chunk in one batch (same numbers)
+        return _evaluate_batch(spec, plants, indices, values)
     return [_evaluate_one(spec, plants, i, v) for i, v in zip(indices, values)]
+
+
+def _evaluate_batch(spec: _Spec, plants: TruthPlants, indices, values) -> list:
+    """:func:`_evaluate_one` of every sample of a chunk without margins or manoeuvre, batched."""
+    samples = [{j: float(v) for j, v in zip(spec.joints, vals)} for vals in values]
+    eig_rows, z = _eigen_rows(spec.controller, plants, samples)
+    out = []
+    for index, sample, r, zk in zip(indices, samples, eig_rows, z):
+        row = {"index": int(index)}
+        if spec.seed is not None:
+            row["seed"] = spec.seed
+        row.update(r)
+        if spec.shapers:
+            row.update(_shaper_columns(spec, _true_modes(spec, plants, sample, zk, r["stable"])))
+        out.append(row)
+    return out
 
 
 # --------------------------------------------------------------------------------------------
@@ -704,12 +723,11 @@ def _run(*, kind, label, controller, arm, joints, stiffness, n_modes_truth, conf
         written = [0]
 
         def accept(rows):
-            if store is not None:
-                store.append(rows)
-            for r in rows:
+            for r in rows:  # row by row: an interruption between two rows leaves exactly the rows before it
+                if store is not None:
+                    store.append([r])
                 done[r["index"]] = json.loads(_dumps(r))  # the table is what the file holds, exactly
-            progress.update(len(rows))
-            for _ in rows:
+                progress.update(1)
                 written[0] += 1
                 if _after_row is not None:
                     _after_row(written[0])
@@ -717,9 +735,8 @@ def _run(*, kind, label, controller, arm, joints, stiffness, n_modes_truth, conf
         try:
             chunks = [todo[i:i + chunk_size] for i in range(0, todo.size, chunk_size)]
             if executor is None:
-                for ch in chunks:
-                    for k in ch:
-                        accept(_evaluate_chunk(spec, [int(k)], [tuple(stiffness[k])]))
+                for ch in chunks:  # a whole chunk per call: the eigen-only rows are computed as a stack
+                    accept(_evaluate_chunk(spec, [int(k) for k in ch], [tuple(stiffness[k]) for k in ch]))
                     if store is not None:
                         store.sync()
             else:

@@ -423,6 +423,37 @@ class TruthPlants:
         Cz[:, nq:] = C[:, nq:] @ (Li.T * c)
         return F[:n, :n], F[:n, n:], Cz
 
+    def discrete_similar_batch(self, samples, dt: float):
+        """:meth:`discrete_similar` of many samples at once: arrays (b, n, n), (b, n, n_u), (b, n_y, n).
+
+        The same construction with the per-sample numpy and LAPACK calls made once on stacks
+        (``numpy.linalg`` gufuncs, batched ``scipy.linalg.expm``), so a chunk of a sweep pays the
+        call overheads once; equal to :meth:`discrete_similar` to rounding (~1e-15 relative).
+        """
+        raws = [self._raw(s) for s in samples]
+        nq, n, nu = self.n_q, 2 * self.n_q, self.arm.n_links
+        b = len(raws)
+        M = np.stack([r[0] for r in raws])
+        d = np.stack([r[1] for r in raws])
+        K = np.stack([r[2] for r in raws])
+        C = np.stack([r[3] for r in raws])
+        Li = np.linalg.inv(np.linalg.cholesky(M))  # M = L L^T, symmetric positive definite
+        LiT = np.swapaxes(Li, 1, 2)
+        Ks = Li @ K @ LiT
+        Ds = (Li * d[:, None, :]) @ LiT
+        c = np.sqrt(np.maximum(np.max(np.diagonal(Ks, axis1=1, axis2=2), axis=1), 1.0))
+        E = np.zeros((b, n + nu, n + nu))
+        idx = np.arange(nq)
+        E[:, idx, nq + idx] = (c * dt)[:, None]
+        E[:, nq:n, :nq] = Ks * (-dt / c)[:, None, None]
+        E[:, nq:n, nq:n] = Ds * (-dt)
+        E[:, nq:n, n:] = Li[:, :, :nu] * (dt / c)[:, None, None]
+        F = scipy.linalg.expm(E)
+        Cz = np.empty_like(C)
+        Cz[:, :, :nq] = C[:, :, :nq] @ LiT
+        Cz[:, :, nq:] = C[:, :, nq:] @ (LiT * c[:, None, None])
+        return F[:, :n, :n], F[:, :n, n:], Cz
+
     def linear_plant(self, stiffness: dict) -> CoupledModel:
         """The truth plant of a sample as a :class:`CoupledModel`, from the fast matrices (no CasADi build).
 
