@@ -341,9 +341,10 @@ def main() -> None:
           f"replaces {t_grav_ref:.0f} us ({t_grav_ref / t_grav:.0f}x); max |spectral radius difference| {grav_err:.1e}")
     print("before/after issue 14 (one core, CPU time, best of 3, same samples):")
     print(f"  {'old per-sample path (baseline)':36s} {rate_old:10.1f} samples/s")
-    print(f"  {'evaluate_sample (per sample)':36s} {rate_new_sample:10.1f} samples/s  ({rate_new_sample / rate_old:.2f}x)")
-    print(f"  {'sweep_1d serial (chunks as stacks)':36s} {rate_new_sweep:10.1f} samples/s  ({rate_new_sweep / rate_old:.2f}x)"
-          f"   target 2000")
+    print(f"  {'evaluate_sample (per sample)':36s} {rate_new_sample:10.1f} samples/s  "
+          f"({rate_new_sample / rate_old:.2f}x)")
+    print(f"  {'sweep_1d serial (chunks as stacks)':36s} {rate_new_sweep:10.1f} samples/s  "
+          f"({rate_new_sweep / rate_old:.2f}x)   target 2000")
     print(f"  max rel. difference to the baseline: per sample {diff_sample}, sweep {diff_sweep}")
     print(f"  manoeuvre sample: truth plant {t_plant_old / 1e3:.1f} ms (CasADi rebuild) -> {t_plant_new / 1e3:.2f} ms "
           f"(linear_plant); with the {1.3:.1f} s run and metrics {t_man_old / 1e3:.1f} -> {t_man_new / 1e3:.1f} ms; "

@@ -51,7 +51,7 @@ from ..models.arm import arm_dynamics, global_parameters, link_parameters
 from ..modal.shapes import modal_integrals
 from ..models.linearize import CoupledModel, coupled_model, newton_deflection
 from ..models.lumping import lumped_tip_bodies
-from ..params import Arm, dimensionless_groups, time_scale
+from ..params import Arm, dimensionless_groups
 from .uncertainty import PARAMETER_KINDS, _parse, with_parameters
 
 __all__ = ["TruthPlants", "with_joint_stiffness", "zoh"]
