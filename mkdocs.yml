@@ -120,6 +120,8 @@ nav:
           - flexctrl.robustness.evaluate: api/flexctrl.robustness.evaluate.md
           - flexctrl.robustness.sweeps: api/flexctrl.robustness.sweeps.md
           - flexctrl.robustness.results: api/flexctrl.robustness.results.md
+          - flexctrl.robustness.uncertainty: api/flexctrl.robustness.uncertainty.md
+          - flexctrl.robustness.uncertain_analysis: api/flexctrl.robustness.uncertain_analysis.md
           - flexctrl.robustness.plots: api/flexctrl.robustness.plots.md
           - flexctrl.robustness.loop_analysis: api/flexctrl.robustness.loop_analysis.md
           - flexctrl.robustness.root_locus: api/flexctrl.robustness.root_locus.md

@@ -22,7 +22,7 @@ from ..controllers.base import LinearController
 from ..metrics import metrics as run_metrics
 from ..simulation import simulate
 from .closed_loop import check_delay, delay_augmented
-from .truth import TruthPlants
+from .truth import TruthPlants, sample_column, sample_items
 
 __all__ = ["evaluate_sample", "loop_at_input", "loop_margins"]
 
@@ -188,8 +188,18 @@ def _eigvals(A: np.ndarray) -> np.ndarray:
     """Eigenvalues by LAPACK dgeev directly (no eigenvectors; what numpy does, minus its overhead)."""
     wr, wi, _, _, info = _dgeev(A, compute_vl=0, compute_vr=0, overwrite_a=1)
     if info != 0:  # pragma: no cover - the QR algorithm failed to converge
-        return np.linalg.eigvals(A)
+        return np.linalg.eigvals(A).astype(complex)
     return wr + 1j * wi
+
+
+def _pole_columns(z: np.ndarray, dt: float) -> dict:
+    """stable, spectral_radius, spectral_abscissa, least_damping of the sampled loop's poles z."""
+    rho = float(np.max(np.abs(z)))
+    with np.errstate(divide="ignore"):  # a pole at z = 0 (deadbeat) is s = -inf: infinitely damped
+        s = np.log(z) / dt  # z is complex (from _eigvals)
+    osc = s[np.abs(s.imag) > 1e-6]
+    return dict(stable=bool(rho < 1.0), spectral_radius=rho, spectral_abscissa=float(np.max(s.real)),
+                least_damping=float(np.min(-osc.real / np.abs(osc))) if osc.size else math.inf)
 
 
 def _eigen_part(controller: LinearController, plants: TruthPlants, stiffness: dict, delay: int = 0):
@@ -200,14 +210,45 @@ def _eigen_part(controller: LinearController, plants: TruthPlants, stiffness: di
     rows = [plants.output_names.index(s) for s in controller.sensors]
     Ad, Bd, Cs = delay_augmented(Ad, Bd, C[rows], delay)
     z = _eigvals(_loop_matrix(controller, Ad, Bd, Cs))
-    rho = float(np.max(np.abs(z)))
-    with np.errstate(divide="ignore"):  # a pole at z = 0 (deadbeat) is s = -inf: infinitely damped
-        s = np.log(z.astype(complex)) / controller.dt
-    osc = s[np.abs(s.imag) > 1e-6]
-    row = {f"sigma{j + 1}": float(v) for j, v in sorted(stiffness.items())}
-    row.update(stable=bool(rho < 1.0), spectral_radius=rho, spectral_abscissa=float(np.max(s.real)),
-               least_damping=float(np.min(-osc.real / np.abs(osc))) if osc.size else math.inf, delay=int(delay))
+    row = {sample_column(k): float(v) for k, v in sample_items(stiffness)}
+    row.update(_pole_columns(z, controller.dt), delay=int(delay))
     return row, z, Ad, Bd, Cs
+
+
+def _eigen_rows(controller: LinearController, plants: TruthPlants, samples) -> tuple[list, np.ndarray]:
+    """The stability columns of many samples at once (the sweeps' eigen-only fast path), and the poles.
+
+    No computation delay (the sweeps take the per-sample path when there is one).
+
+    The rows of :func:`_eigen_part` (equal to rounding), with the truth plants discretised as a
+    stack (:meth:`TruthPlants.discrete_similar_batch`), the loop matrices assembled as a stack
+    and their eigenvalues from one batched LAPACK call: per-call overheads paid once per chunk.
+    """
+    Ad, Bd, C = plants.discrete_similar_batch(samples, controller.dt)
+    rows = [plants.output_names.index(s) for s in controller.sensors]
+    Cs = C[:, rows]
+    n, nc = Ad.shape[1], controller.Ac.shape[0]
+    Dcy = controller.Dc[:, :len(rows)]
+    A = np.empty((Ad.shape[0], n + nc, n + nc))
+    A[:, :n, :n] = Ad + Bd @ (Dcy @ Cs) if Dcy.any() else Ad
+    A[:, :n, n:] = Bd @ controller.Cc
+    A[:, n:, :n] = controller.Bc[:, :len(rows)] @ Cs
+    A[:, n:, n:] = controller.Ac
+    z = np.linalg.eigvals(A).astype(complex)
+    # the columns of _pole_columns, elementwise the same operations, on the whole stack at once
+    rho = np.max(np.abs(z), axis=1)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        s = np.log(z) / controller.dt
+        zeta = np.where(np.abs(s.imag) > 1e-6, -s.real / np.abs(s), np.inf)
+    abscissa = np.max(s.real, axis=1)
+    least = np.min(zeta, axis=1)
+    out = []
+    for k, sample in enumerate(samples):
+        row = {sample_column(key): float(v) for key, v in sample_items(sample)}
+        row.update(stable=bool(rho[k] < 1.0), spectral_radius=float(rho[k]), spectral_abscissa=float(abscissa[k]),
+                   least_damping=float(least[k]), delay=0)
+        out.append(row)
+    return out, z
 
 
 def _other_parts(controller, plants, stiffness, row, Ad, Bd, Cs, *, margins, maneuver, t_final, torque_limit,
@@ -226,7 +267,7 @@ def _other_parts(controller, plants, stiffness, row, Ad, Bd, Cs, *, margins, man
                [f"residual_vibration_peak{j + 1}" for j in range(n)] + ["ee_error"] + \
                [f"peak_torque{i + 1}" for i in range(n)]
         if row["stable"]:
-            res = simulate(controller, plants.plant(stiffness), t_final=t_final or 3 * maneuver.duration + 1.0,
+            res = simulate(controller, plants.linear_plant(stiffness), t_final=t_final or 3 * maneuver.duration + 1.0,
                            reference=maneuver, torque_limit=torque_limit, delay=delay)
             m = run_metrics(res, maneuver)  # a diverged run has NaN figures
             vals = list(m.settling_time) + list(m.overshoot) + list(m.residual_vibration_peak) + [m.ee_error] + \

@@ -60,11 +60,12 @@ from ..errors import ParameterError
 from ..modal.roots import wave_numbers
 from ..params import Arm, dimensionless_groups
 from ..maneuver import Maneuver
-from .evaluate import _eigen_part, _other_parts
 from .closed_loop import check_delay
+from .evaluate import _eigen_part, _eigen_rows, _other_parts
 from .interval import stability_interval
 from .results import ResultsFile, SweepResult, _dumps
-from .truth import TruthPlants
+from .truth import TruthPlants, sample_column, sample_items
+from .uncertainty import parameter_value
 
 __all__ = ["LogNormal", "Uniform", "sweep_1d", "sweep_2d", "monte_carlo", "shaper_sweep", "process_pool",
            "blas_threads"]
@@ -448,7 +449,7 @@ def _evaluate_one(spec: _Spec, plants: TruthPlants, index: int, values) -> dict:
         row.update(r)
     else:
         z = None
-        row.update({f"sigma{j + 1}": v for j, v in sorted(stiffness.items())})
+        row.update({sample_column(j): v for j, v in sample_items(stiffness)})
     if spec.shapers:
         modes = _true_modes(spec, plants, stiffness, z, row.get("stable", True))
         row.update(_shaper_columns(spec, modes))
@@ -460,7 +461,26 @@ def _evaluate_chunk(spec: _Spec, indices, values) -> list:
     if os.getpid() != spec.parent_pid:
         _limit_worker_threads()
     plants = _plants_for(spec)
+    if spec.controller is not None and not spec.margins and spec.maneuver is None and \
+            not getattr(spec, "delay", 0):  # the eigen-only rows of a chunk in one batch (same numbers)
+        return _evaluate_batch(spec, plants, indices, values)
     return [_evaluate_one(spec, plants, i, v) for i, v in zip(indices, values)]
+
+
+def _evaluate_batch(spec: _Spec, plants: TruthPlants, indices, values) -> list:
+    """:func:`_evaluate_one` of every sample of a chunk without margins or manoeuvre, batched."""
+    samples = [{j: float(v) for j, v in zip(spec.joints, vals)} for vals in values]
+    eig_rows, z = _eigen_rows(spec.controller, plants, samples)
+    out = []
+    for index, sample, r, zk in zip(indices, samples, eig_rows, z):
+        row = {"index": int(index)}
+        if spec.seed is not None:
+            row["seed"] = spec.seed
+        row.update(r)
+        if spec.shapers:
+            row.update(_shaper_columns(spec, _true_modes(spec, plants, sample, zk, r["stable"])))
+        out.append(row)
+    return out
 
 
 # --------------------------------------------------------------------------------------------
@@ -561,6 +581,11 @@ def _check_range(arm, joint, rng, name="stiffness_range"):
             f"point); widen it, e.g. ({min(lo, s0 / 2):g}, {max(hi, s0 * 2):g})"
         )
     return lo, hi
+
+
+def _nominal_value(arm, key) -> float:
+    """Nominal value of a sample key: a joint index's stiffness, or a named parameter's value."""
+    return parameter_value(arm, key) if isinstance(key, str) else arm.links[key].joint_stiffness
 
 
 def _check_count(name, n, minimum=1):
@@ -693,7 +718,7 @@ def _run(*, kind, label, controller, arm, joints, stiffness, n_modes_truth, conf
                     raise ParameterError(f"results: {store.path!r} holds an invalid or repeated sample index {k!r}; "
                                          "the file is corrupt: delete it or pass a new path")
                 for c, j in enumerate(joints):
-                    if row.get(f"sigma{j + 1}") != float(stiffness[k, c]):
+                    if row.get(sample_column(j)) != float(stiffness[k, c]):
                         store.close()
                         raise ParameterError(f"results: row {k} of {store.path!r} has another stiffness than this "
                                              "sweep's sample; the file is corrupt: delete it or pass a new path")
@@ -708,12 +733,11 @@ def _run(*, kind, label, controller, arm, joints, stiffness, n_modes_truth, conf
         written = [0]
 
         def accept(rows):
-            if store is not None:
-                store.append(rows)
-            for r in rows:
+            for r in rows:  # row by row: an interruption between two rows leaves exactly the rows before it
+                if store is not None:
+                    store.append([r])
                 done[r["index"]] = json.loads(_dumps(r))  # the table is what the file holds, exactly
-            progress.update(len(rows))
-            for _ in rows:
+                progress.update(1)
                 written[0] += 1
                 if _after_row is not None:
                     _after_row(written[0])
@@ -721,9 +745,8 @@ def _run(*, kind, label, controller, arm, joints, stiffness, n_modes_truth, conf
         try:
             chunks = [todo[i:i + chunk_size] for i in range(0, todo.size, chunk_size)]
             if executor is None:
-                for ch in chunks:
-                    for k in ch:
-                        accept(_evaluate_chunk(spec, [int(k)], [tuple(stiffness[k])]))
+                for ch in chunks:  # a whole chunk per call: the eigen-only rows are computed as a stack
+                    accept(_evaluate_chunk(spec, [int(k) for k in ch], [tuple(stiffness[k]) for k in ch]))
                     if store is not None:
                         store.sync()
             else:
@@ -759,7 +782,7 @@ def _run(*, kind, label, controller, arm, joints, stiffness, n_modes_truth, conf
 
     rows = tuple(done[k] for k in range(n))
     return SweepResult(kind=kind, rows=rows, joints=tuple(joints),
-                       nominal=tuple(arm.links[j].joint_stiffness for j in joints), stiffness=stiffness,
+                       nominal=tuple(_nominal_value(arm, j) for j in joints), stiffness=stiffness,
                        identity=identity, arguments=desc, grid_shape=grid_shape, interval=interval,
                        controller_name=controller.name if controller is not None else "",
                        path=None if results is None else os.fspath(results), n_computed=n - n_resumed,
