@@ -2,16 +2,19 @@
 
 Sub-commands:
 
-* ``flexctrl run [DESIGN] [--out DIR] [--set key=value ...] [--quiet]``: the main job. Runs a design
-  file (the bundled two-link design by default) and writes DIR/report.md, summary.json, figures,
-  CSV tables and the resolved design.
-* ``flexctrl check DESIGN``: validation only (every problem, with its key path).
+* ``flexctrl run [DESIGN] [--out DIR] [--set key=value ...] [--allow-large] [--force] [--dry-run]
+  [--quiet]``: the main job. Validates the design fully, then runs it (the bundled two-link design
+  by default) and writes DIR/report.md, summary.json, figures, CSV tables and the resolved design.
+* ``flexctrl check DESIGN [--set key=value ...] [--allow-large]``: full validation only (every
+  problem, with its key path; the work the design implies against the documented limits).
 * ``flexctrl designs``: list the bundled designs.
 * ``flexctrl modes [LINK.toml] [--n-modes N] [--out DIR]``: modal analysis of a link (the bundled
   laboratory link by default): a table of wave numbers and frequencies, and a plot of the modes.
 * ``flexctrl seed-figures [--out DIR] [--figures 2 3 ...]``: the seed's Figures 2-11 as PNG files.
 
-Exit codes: 0 success, 1 runtime failure, 2 invalid input (one line on stderr, no traceback).
+Exit codes: 0 success; 2 anything the user can fix in the design or on the command line (an invalid
+or too large design, an unwritable, locked or foreign output folder, a bad argument); 1 a genuine
+runtime failure. Either way one line on stderr, no traceback; warnings are one line each.
 """
 
 from __future__ import annotations
@@ -21,11 +24,13 @@ import math
 import os
 import sys
 import tomllib
+import warnings
 from importlib import resources
 from pathlib import Path
 
 from .errors import ParameterError
 from .io import atomic_write, png_bytes
+from .output import check_writable
 
 __all__ = ["main", "load_link_file"]
 
@@ -46,14 +51,21 @@ def load_link_file(path: str | os.PathLike | None):
         source = "bundled lab_link.toml"
     else:
         try:
-            text = Path(path).read_text()
+            raw = Path(path).read_bytes()
         except OSError as exc:
             raise ParameterError(f"cannot read link file {str(path)!r}: {exc.strerror}") from None
         source = str(path)
+        try:
+            text = raw.decode("utf-8")
+        except UnicodeDecodeError as exc:
+            raise ParameterError(f"{source}: not UTF-8 text (byte 0x{raw[exc.start]:02x} at offset {exc.start}); "
+                                 "link files are UTF-8 TOML") from None
     try:
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
         raise ParameterError(f"{source}: not valid TOML: {exc}") from None
+    except RecursionError:
+        raise ParameterError(f"{source}: not a link file: arrays or tables nested too deeply") from None
     unknown = set(data) - {"link", "payload", "modes"}
     if unknown:
         raise ParameterError(f"{source}: unknown section(s) {sorted(unknown)}; expected link, payload, modes")
@@ -65,10 +77,18 @@ def load_link_file(path: str | os.PathLike | None):
             link_data["joint_stiffness"] = math.inf
         link = Link(**link_data)
         payload = Payload(**data["payload"]) if "payload" in data else None
-    except TypeError as exc:
+    except (TypeError, AttributeError) as exc:
         raise ParameterError(f"{source}: {exc}") from None
-    n_modes = data.get("modes", {}).get("n_modes")
+    n_modes = data["modes"].get("n_modes") if isinstance(data.get("modes"), dict) else None
+    if n_modes is not None and (isinstance(n_modes, bool) or not isinstance(n_modes, int)):
+        raise ParameterError(f"{source}: modes.n_modes must be an integer, got {n_modes!r}")
     return link, payload, n_modes
+
+
+#: largest --n-modes of `flexctrl modes` (a table and a plot of every mode)
+MAX_PLOT_MODES = 200
+#: largest --n-K of `flexctrl seed-figures`
+MAX_SEED_K = 100_000
 
 
 def _cmd_modes(args) -> int:
@@ -78,8 +98,10 @@ def _cmd_modes(args) -> int:
 
     link, payload, n_file = load_link_file(args.link)
     n_modes = args.n_modes or n_file or 6
-    if n_modes < 1:
-        raise ParameterError(f"--n-modes must be >= 1, got {n_modes}")
+    if not 1 <= n_modes <= MAX_PLOT_MODES:
+        raise ParameterError(f"--n-modes (or the link file's modes.n_modes) must be in 1..{MAX_PLOT_MODES}, got "
+                             f"{n_modes}")
+    check_writable(args.out)
     tip = payload.tip_body() if payload is not None else TipBody()
     g = link.groups(tip)
     modes = mode_shapes(g.K, g.Lambda, g.Gamma, g.mu, n_modes=n_modes)
@@ -114,6 +136,9 @@ def _cmd_seed_figures(args) -> int:
     for n in numbers:
         if n not in SEED_FIGURES:
             raise ParameterError(f"--figures: {n} is not a seed figure; choose from {list(SEED_FIGURES)}")
+    if not 2 <= args.n_K <= MAX_SEED_K:
+        raise ParameterError(f"--n-K must be in 2..{MAX_SEED_K}, got {args.n_K}")
+    check_writable(args.out)
     out = Path(args.out)
     for n in numbers:
         data = seed_figure(n, n_K=args.n_K)
@@ -145,38 +170,78 @@ def _one_line(exc: Exception) -> str:
     from .design.loader import DesignError
 
     if isinstance(exc, DesignError):
-        return f"{exc.source}: " + "; ".join(str(p) for p in exc.problems)
-    return " ".join(str(exc).split())
+        text = f"{exc.source}: " + "; ".join(str(p) for p in exc.problems)
+    else:
+        text = str(exc)
+    return " ".join(text.split()) or type(exc).__name__
+
+
+def _describe(design) -> str:
+    parts = []
+    if design.arm is not None:
+        parts.append(f"{design.arm.n_links}-link arm")
+    parts += [f"{len(design.controllers)} controller(s)"] if design.controllers else []
+    parts += ["robustness study"] if design.robustness else []
+    parts += ["seed figures"] if design.seed_figures else []
+    return ", ".join(parts) or "empty"
+
+
+def _load_and_validate(args):
+    from .design.loader import load_design
+    from .design.validation import validate_design
+
+    design = load_design(_resolve_design_path(args.design), overrides=args.set)
+    return design, validate_design(design, allow_large=args.allow_large)
 
 
 def _cmd_run(args) -> int:
     from .design.loader import load_design
     from .report import run_design
 
-    design = load_design(_resolve_design_path(args.design), overrides=args.set)  # validate before writing
+    if args.dry_run:
+        return _dry_run(args)
+    design = load_design(_resolve_design_path(args.design), overrides=args.set)
     if design.robustness is not None and not args.quiet:
         import dataclasses
 
         design = dataclasses.replace(design, robustness=dataclasses.replace(design.robustness, progress=True))
     out = Path(args.out)
-    summary = run_design(design, out, quiet=args.quiet, log=lambda *a: print(*a, file=sys.stderr))
+    summary = run_design(design, out, quiet=args.quiet, log=lambda *a: print(*a, file=sys.stderr),
+                         allow_large=args.allow_large, force=args.force)
     if not args.quiet:
         print(f"wrote {out / 'report.md'} ({summary['run_seconds']:.1f} s)")
     return 0
 
 
-def _cmd_check(args) -> int:
-    from .design.loader import load_design
+def _dry_run(args) -> int:
+    from .output import MARKER_NAME, check_output_folder, design_identity
 
-    design = load_design(_resolve_design_path(args.design), overrides=args.set)
+    design, estimate = _load_and_validate(args)
+    out = Path(args.out)
+    check_output_folder(out, design_identity(design), force=args.force)
     if not args.quiet:
-        parts = []
-        if design.arm is not None:
-            parts.append(f"{design.arm.n_links}-link arm")
-        parts += [f"{len(design.controllers)} controller(s)"] if design.controllers else []
-        parts += ["robustness study"] if design.robustness else []
-        parts += ["seed figures"] if design.seed_figures else []
-        print(f"{design.source}: valid ({', '.join(parts) or 'empty'})")
+        if not out.exists():
+            where = "would be created"
+        elif (out / MARKER_NAME).exists():
+            same = design_identity(design) in (out / MARKER_NAME).read_text()
+            where = "holds this design's results (a run resumes them)" if same else \
+                "holds another design's results (--force: they would be replaced)"
+        else:
+            where = "exists"
+        print(f"{design.source}: valid ({_describe(design)})")
+        for line in estimate.lines():
+            print(f"  {line}")
+        print(f"  output: {out} {where}")
+        print("dry run: nothing computed or written")
+    return 0
+
+
+def _cmd_check(args) -> int:
+    design, estimate = _load_and_validate(args)
+    if not args.quiet:
+        print(f"{design.source}: valid ({_describe(design)})")
+        for line in estimate.lines():
+            print(f"  {line}")
     return 0
 
 
@@ -187,24 +252,44 @@ def _cmd_designs(args) -> int:
     return 0
 
 
+class _Parser(argparse.ArgumentParser):
+    """argparse with a one-line error (``flexctrl: error: ...; see flexctrl COMMAND --help``), exit 2."""
+
+    def error(self, message):
+        self.exit(2, f"{self.prog}: error: {' '.join(message.split())}; see {self.prog} --help\n")
+
+
+_ALLOW_LARGE = ("raise the work limits on purpose (states, RK4 substeps, samples, memory, robustness samples; "
+                "see docs/howto/cli.md)")
+
+
 def _parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="flexctrl", description=__doc__.split("\n\n")[0])
-    sub = p.add_subparsers(dest="command", required=True, metavar="COMMAND")
+    p = _Parser(prog="flexctrl", description=__doc__.split("\n\n")[0])
+    sub = p.add_subparsers(dest="command", required=True, metavar="COMMAND", parser_class=_Parser)
     r = sub.add_parser("run", help="run a design file and write its report (the main job)",
-                       description="Run a design (default: the bundled two-link design) and write report.md, "
-                                   "summary.json, figures and CSV tables. Exit 0 success, 1 runtime failure, "
-                                   "2 invalid design or arguments.")
+                       description="Validate a design fully (default: the bundled two-link design), then run it and "
+                                   "write report.md, summary.json, figures and CSV tables into --out. Exit 0 success, "
+                                   "1 runtime failure, 2 invalid or too large design, unusable output folder or bad "
+                                   "arguments (one line on stderr; nothing written).")
     r.add_argument("design", nargs="?", default=None,
                    help="design TOML file, or the name of a bundled design (see `flexctrl designs`)")
     r.add_argument("--out", default="flexctrl-out", help="output folder (default: flexctrl-out)")
     r.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                    help="override a design key, e.g. --set maneuver.duration=2.0 --set 'controllers[0].dt=0.001'")
+    r.add_argument("--allow-large", action="store_true", help=_ALLOW_LARGE)
+    r.add_argument("--force", action="store_true",
+                   help="--out holds another design's results: delete them and write this design's (default: refuse)")
+    r.add_argument("--dry-run", action="store_true",
+                   help="validate fully, check --out and print the work estimate; compute and write nothing")
     r.add_argument("--quiet", action="store_true", help="print nothing on success")
     r.set_defaults(func=_cmd_run)
     c = sub.add_parser("check", help="validate a design file (every problem at once)",
-                       description="Validate a design file; exit 2 listing every problem with its key path.")
+                       description="Validate a design file fully, as `run` does before it computes anything: schema, "
+                                   "scales, the work estimate against the limits, models, controllers and shapers. "
+                                   "Exit 2 listing every problem with its key path.")
     c.add_argument("design", help="design TOML file or bundled design name")
     c.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="override a key first")
+    c.add_argument("--allow-large", action="store_true", help=_ALLOW_LARGE)
     c.add_argument("--quiet", action="store_true", help="print nothing on success")
     c.set_defaults(func=_cmd_check)
     d = sub.add_parser("designs", help="list the bundled designs", description="List the bundled design files.")
@@ -226,21 +311,40 @@ def _parser() -> argparse.ArgumentParser:
     return p
 
 
+def _show_warning(message, category, filename, lineno, file=None, line=None):
+    """One line per warning (Python's default adds the source line below it)."""
+    where = f"{Path(str(filename)).name}:{lineno}"
+    print(f"flexctrl: warning: {category.__name__}: {' '.join(str(message).split())} ({where})",
+          file=sys.stderr if file is None else file)
+
+
 def main(argv: list[str] | None = None) -> int:
-    """Entry point of the ``flexctrl`` console command; returns the exit code."""
+    """Entry point of the ``flexctrl`` console command; returns the exit code.
+
+    2: a :class:`~flexctrl.errors.ParameterError` (the design, the command line or the output
+    folder; the user can fix it); 1: any other failure (a runtime failure). One line on stderr.
+    """
     os.environ.setdefault("MPLBACKEND", "Agg")
-    args = _parser().parse_args(argv)
-    try:
-        return args.func(args)
-    except ValueError as exc:  # ParameterError, DesignError and every other invalid-input error
-        print(f"flexctrl: error: {_one_line(exc)}", file=sys.stderr)
-        return 2
-    except KeyboardInterrupt:
-        print("flexctrl: interrupted", file=sys.stderr)
-        return 1
-    except Exception as exc:  # noqa: BLE001 - a one-line reason, no traceback, exit 1
-        print(f"flexctrl: runtime failure: {type(exc).__name__}: {exc}", file=sys.stderr)
-        return 1
+    with warnings.catch_warnings():
+        warnings.showwarning = _show_warning
+        try:
+            args = _parser().parse_args(argv)
+        except SystemExit as exc:
+            return exc.code if isinstance(exc.code, int) else 2
+        try:
+            return args.func(args)
+        except ParameterError as exc:  # DesignError and every invalid-input error of flexctrl
+            print(f"flexctrl: error: {_one_line(exc)}", file=sys.stderr)
+            return 2
+        except KeyboardInterrupt:
+            print("flexctrl: interrupted", file=sys.stderr)
+            return 1
+        except MemoryError:
+            print("flexctrl: runtime failure: out of memory", file=sys.stderr)
+            return 1
+        except Exception as exc:  # noqa: BLE001 - a one-line reason, no traceback, exit 1
+            print(f"flexctrl: runtime failure: {type(exc).__name__}: {_one_line(exc)}", file=sys.stderr)
+            return 1
 
 
 if __name__ == "__main__":

@@ -187,14 +187,56 @@ def _robustness_studies(design: Design, controllers: dict, out: Path, files: dic
     return studies
 
 
-def run_design(design: Design, out: Path, *, quiet: bool = True, log=print) -> dict:
-    """Run ``design`` and write its report into folder ``out`` (created if needed).
+def run_design(design: Design, out: Path, *, quiet: bool = True, log=print, allow_large: bool = False,
+               force: bool = False) -> dict:
+    """Validate ``design`` fully, then run it and write its report into folder ``out``.
+
+    Nothing is computed or written before the design has passed
+    :func:`~flexctrl.design.validation.validate_design` (scales, the work estimate against the
+    documented limits, models, controllers and shapers designed) and ``out`` has passed
+    :func:`~flexctrl.output.check_output_folder`. The run then holds ``out``'s lock and marks the
+    folder with the design's identity (:class:`~flexctrl.output.OutputFolder`).
+
+    Parameters
+    ----------
+    design : Design
+        From :func:`~flexctrl.design.load_design`.
+    out : str or os.PathLike
+        Output folder (created if needed).
+    quiet : bool
+        No progress lines through ``log``.
+    log : callable
+        Where progress lines go.
+    allow_large : bool
+        Check against the raised limits (``--allow-large``, :data:`~flexctrl.design.limits.LARGE_LIMITS`).
+    force : bool
+        Replace another design's results in ``out`` (``--force``) instead of refusing.
 
     Returns
     -------
     dict
         The summary (also written to ``out/summary.json``).
+
+    Raises
+    ------
+    DesignError
+        The design fails validation (nothing computed, nothing written).
+    ParameterError
+        ``out`` is not writable, is locked by another run, or holds another design's results.
     """
+    from .design.validation import validate_design
+    from .output import OutputFolder
+
+    estimate = validate_design(design, allow_large=allow_large)
+    if not quiet:
+        for line in estimate.lines():
+            log(f"work: {line}")
+    with OutputFolder(out, design, force=force):
+        return _run_design(design, Path(out), quiet=quiet, log=log)
+
+
+def _run_design(design: Design, out: Path, *, quiet: bool = True, log=print) -> dict:
+    """Compute everything of a validated design and write the report into ``out`` (see run_design)."""
     from . import plotting  # matplotlib only when a report is written
     from .seed import seed_figure
 

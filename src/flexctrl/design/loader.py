@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import copy
 import math
+import os
 import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -86,32 +87,64 @@ class Design:
     data: dict = field(repr=False)
 
 
+def _parse_value(text: str):
+    """A ``--set`` value in TOML syntax; a bare word is a string."""
+    try:
+        return tomllib.loads(f"v = {text}")["v"]
+    except tomllib.TOMLDecodeError:
+        return text
+    except RecursionError:
+        raise ValueError("nested too deeply") from None
+
+
 def apply_overrides(data: dict, overrides) -> list[Problem]:
-    """Apply ``key.path=value`` strings in place (value in TOML syntax; ``controllers[1].dt=0.001``)."""
+    """Apply ``key.path=value`` strings in place (value in TOML syntax; ``controllers[1].dt=0.001``).
+
+    List entries are addressed 0-based, as in the parsed file (``arm.links[0]`` is the first link).
+    """
     problems = []
     for item in overrides or ():
-        if "=" not in item:
+        if not isinstance(item, str) or "=" not in item:
             problems.append(Problem("--set", f"expected key=value, got {item!r}"))
             continue
         key, text = item.split("=", 1)
         key = key.strip()
-        try:
-            value = tomllib.loads(f"v = {text.strip()}")["v"]
-        except tomllib.TOMLDecodeError:
-            value = text.strip()  # a bare word is a string
-        node = data
         parts = key.replace("]", "").replace("[", ".").split(".")
+        if not key or any(not part.strip() for part in parts):
+            problems.append(Problem("--set", f"empty key path in {item!r}; expected key.path=value, e.g. "
+                                             "maneuver.duration=2.0 or 'controllers[0].dt=0.001'"))
+            continue
+        try:
+            value = _parse_value(text.strip())
+        except ValueError as exc:
+            problems.append(Problem(key, f"--set value {exc}"))
+            continue
+        node, reached = data, []
         try:
             for part in parts[:-1]:
-                node = node[int(part)] if isinstance(node, list) else node.setdefault(part, {})
+                if isinstance(node, list):
+                    node = node[int(part)]
+                elif isinstance(node, dict):
+                    node = node.setdefault(part, {})
+                else:
+                    raise TypeError
+                reached.append(part)
             last = parts[-1]
             if isinstance(node, list):
                 node[int(last)] = value
-            else:
+            elif isinstance(node, dict):
                 node[last] = value
+            else:
+                raise TypeError
         except (KeyError, IndexError, ValueError, TypeError):
-            problems.append(Problem(key, f"--set cannot reach this key in the design ({item!r})"))
+            where = ".".join(reached)
+            what = f"; {where!r} is {_kind(node)}" if reached and not isinstance(node, (dict, list)) else ""
+            problems.append(Problem(key, f"--set cannot reach this key in the design ({item!r}){what}"))
     return problems
+
+
+def _kind(v) -> str:
+    return f"a {type(v).__name__} value, not a table" if not isinstance(v, (dict, list)) else "a table"
 
 
 def _fill(data: dict, node: Section) -> dict:
@@ -224,8 +257,9 @@ def _build(data: dict, source: str, problems: list[Problem]) -> Design | None:
             limit = _per_link("maneuver.torque_limit", m["torque_limit"], n, problems)
             if limit and arm.gravity > 0 and maneuver is not None:
                 for which in ("start", "goal"):
-                    hold = np.abs(_rigid_holding_torque(arm, getattr(maneuver, which)))
-                    if np.any(hold > np.array(limit)):
+                    with np.errstate(all="ignore"):  # extreme arms: refused by the validation's scale checks
+                        hold = np.abs(_rigid_holding_torque(arm, getattr(maneuver, which)))
+                    if np.all(np.isfinite(hold)) and np.any(hold > np.array(limit)):
                         problems.append(Problem("maneuver.torque_limit", f"infeasible: holding the arm at the {which} "
                                                 f"needs about {np.round(hold, 3).tolist()} N m against gravity, more "
                                                 f"than the limit {list(limit)}"))
@@ -285,6 +319,20 @@ def _build(data: dict, source: str, problems: list[Problem]) -> Design | None:
                   torque_limit=limit, robustness=rob, seed_figures=data.get("seed_figures"), source=source, data=data)
 
 
+def _read_text(path, source: str) -> str:
+    try:
+        raw = Path(path).read_bytes()
+    except IsADirectoryError:
+        raise DesignError(source, [Problem("<file>", "cannot read: it is a folder, not a design file")]) from None
+    except OSError as exc:
+        raise DesignError(source, [Problem("<file>", f"cannot read: {exc.strerror}")]) from None
+    try:
+        return raw.decode("utf-8")
+    except UnicodeDecodeError as exc:
+        raise DesignError(source, [Problem("<file>", f"not UTF-8 text (byte 0x{raw[exc.start]:02x} at offset "
+                                                     f"{exc.start}); design files are UTF-8 TOML")]) from None
+
+
 def load_design(path, *, overrides=None, text: str | None = None) -> Design:
     """Read, override, validate and build a design.
 
@@ -301,19 +349,33 @@ def load_design(path, *, overrides=None, text: str | None = None) -> Design:
     ------
     DesignError
         With every problem found (key path, value, expectation, did-you-mean).
+    ParameterError
+        ``path`` and ``text`` both missing, or ``text`` not a str.
     """
+    if text is not None and not isinstance(text, str):
+        raise ParameterError(f"text must be a str of TOML, got {type(text).__name__}"
+                             + ("; decode it first, e.g. text=data.decode('utf-8')" if isinstance(text, bytes) else ""))
+    if text is None and path is None:
+        raise ParameterError("load_design needs a path, or path=None with text='...TOML...'")
+    if text is None and not isinstance(path, (str, os.PathLike)):
+        raise ParameterError(f"path must be a str or os.PathLike, got {type(path).__name__}")
+    if isinstance(overrides, (str, bytes)):
+        raise ParameterError(f"overrides must be a list of 'key=value' strings, got the single string {overrides!r}")
     source = "<text>" if path is None else str(path)
     if text is None:
-        try:
-            text = Path(path).read_text()
-        except OSError as exc:
-            raise DesignError(source, [Problem("<file>", f"cannot read: {exc.strerror}")]) from None
+        text = _read_text(path, source)
     try:
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
         raise DesignError(source, [Problem("<file>", f"not valid TOML: {exc}")]) from None
-    problems = apply_overrides(data, overrides)
-    problems += validate(data)
+    except RecursionError:
+        raise DesignError(source, [Problem("<file>", "not a design: arrays or tables nested too deeply to "
+                                                     "parse")]) from None
+    try:
+        problems = apply_overrides(data, overrides)
+        problems += validate(data)
+    except RecursionError:
+        raise DesignError(source, [Problem("<file>", "not a design: arrays or tables nested too deeply")]) from None
     if problems:
         raise DesignError(source, problems)
     data = resolved(data)

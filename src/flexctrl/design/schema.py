@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import difflib
 import math
+import reprlib
 from dataclasses import dataclass
 from typing import Any
 
@@ -156,29 +157,38 @@ class Problem:
         return f"{self.path}: {self.message}"
 
 
+_REPR = reprlib.Repr()
+_REPR.maxlevel, _REPR.maxlist, _REPR.maxdict, _REPR.maxstring, _REPR.maxother, _REPR.maxlong = 3, 8, 6, 80, 80, 40
+
+
+def _show(v) -> str:
+    """``repr`` of a value for a message: bounded in depth and length (a file can hold anything)."""
+    return _REPR.repr(v)
+
+
 def _is_number(v) -> bool:
     return isinstance(v, (int, float)) and not isinstance(v, bool)
 
 
 def _check_number(path, v, f: Field, integer: bool, out: list):
     if integer and not (isinstance(v, int) and not isinstance(v, bool)):
-        out.append(Problem(path, f"expected an integer, got {v!r}"))
+        out.append(Problem(path, f"expected an integer, got {_show(v)}"))
         return
     if not _is_number(v):
-        out.append(Problem(path, f"expected a number{' [' + f.unit + ']' if f.unit else ''}, got {v!r}"))
+        out.append(Problem(path, f"expected a number{' [' + f.unit + ']' if f.unit else ''}, got {_show(v)}"))
         return
     if isinstance(v, float) and math.isnan(v):
         out.append(Problem(path, "expected a number, got nan"))
         return
     if isinstance(v, float) and math.isinf(v) and not (f.allow_inf and v > 0):
-        out.append(Problem(path, f"expected a finite number, got {v!r}"))
+        out.append(Problem(path, f"expected a finite number, got {_show(v)}"))
         return
     if f.minimum is not None and (v < f.minimum or (f.exclusive_minimum and v == f.minimum)):
         op = ">" if f.exclusive_minimum else ">="
-        out.append(Problem(path, f"expected {op} {f.minimum:g}{' ' + f.unit if f.unit else ''}, got {v!r}"))
+        out.append(Problem(path, f"expected {op} {f.minimum:g}{' ' + f.unit if f.unit else ''}, got {_show(v)}"))
     if f.maximum is not None and (v > f.maximum or (f.exclusive_maximum and v == f.maximum)):
         op = "<" if f.exclusive_maximum else "<="
-        out.append(Problem(path, f"expected {op} {f.maximum:g}, got {v!r}"))
+        out.append(Problem(path, f"expected {op} {f.maximum:g}, got {_show(v)}"))
 
 
 def _check_field(path, v, f: Field, out: list):
@@ -187,20 +197,20 @@ def _check_field(path, v, f: Field, out: list):
         _check_number(path, v, f, k == "int", out)
     elif k == "bool":
         if not isinstance(v, bool):
-            out.append(Problem(path, f"expected true or false, got {v!r}"))
+            out.append(Problem(path, f"expected true or false, got {_show(v)}"))
     elif k == "str":
         if not isinstance(v, str):
-            out.append(Problem(path, f"expected a string, got {v!r}"))
+            out.append(Problem(path, f"expected a string, got {_show(v)}"))
         elif f.choices and v not in f.choices:
             near = difflib.get_close_matches(v, f.choices, n=1)
             hint = f"; did you mean {near[0]!r}?" if near else ""
-            out.append(Problem(path, f"expected one of {list(f.choices)}, got {v!r}{hint}"))
+            out.append(Problem(path, f"expected one of {list(f.choices)}, got {_show(v)}{hint}"))
     elif k == "strs":
         if not (isinstance(v, list) and all(isinstance(s, str) for s in v) and v):
-            out.append(Problem(path, f"expected a non-empty list of strings, got {v!r}"))
+            out.append(Problem(path, f"expected a non-empty list of strings, got {_show(v)}"))
     elif k == "table":
         if not isinstance(v, dict):
-            out.append(Problem(path, f"expected a table {{name = value, ...}}, got {v!r}"))
+            out.append(Problem(path, f"expected a table {{name = value, ...}}, got {_show(v)}"))
         else:
             for name, w in v.items():
                 _check_number(f"{path}.{name}", w, Field("float", "", minimum=0.0), False, out)
@@ -215,12 +225,12 @@ def _check_field(path, v, f: Field, out: list):
         elif scalar_ok:
             _check_number(path, v, f, integer, out)
         else:
-            out.append(Problem(path, f"expected a list of numbers{' [' + f.unit + ']' if f.unit else ''}, got {v!r}"))
+            out.append(Problem(path, f"expected a list of numbers{' [' + f.unit + ']' if f.unit else ''}, got {_show(v)}"))
 
 
 def _walk(path: str, data, node: Section, out: list):
     if not isinstance(data, dict):
-        out.append(Problem(path or "<file>", f"expected a table, got {data!r}"))
+        out.append(Problem(path or "<file>", f"expected a table, got {_show(data)}"))
         return
     for key, value in data.items():
         sub = f"{path}.{key}" if path else key
@@ -234,7 +244,7 @@ def _walk(path: str, data, node: Section, out: list):
             _walk(sub, value, spec, out)
         elif isinstance(spec, Table):
             if not isinstance(value, list) or not all(isinstance(v, dict) for v in value):
-                out.append(Problem(sub, f"expected an array of tables ([[{sub}]]), got {value!r}"))
+                out.append(Problem(sub, f"expected an array of tables ([[{sub}]]), got {_show(value)}"))
             elif len(value) < spec.min_items:
                 out.append(Problem(sub, f"expected at least {spec.min_items} entry"))
             else:
@@ -256,7 +266,7 @@ def validate(data: dict) -> list[Problem]:
     if "schema_version" in data and data["schema_version"] != SCHEMA_VERSION and \
             not any(p.path == "schema_version" for p in out):
         out.append(Problem("schema_version", f"this flexctrl reads version {SCHEMA_VERSION}, got "
-                                             f"{data['schema_version']!r}"))
+                                             f"{_show(data['schema_version'])}"))
     return out
 
 

@@ -5,11 +5,15 @@ Results file
 One JSON document per line (Python's ``json``; undefined and unbounded metrics are written as the
 ``NaN`` and ``Infinity`` tokens Python reads back). The first line is the header::
 
-    {"flexctrl_sweep": 1, "identity": "<sha256 of the sweep's arguments>", "kind": "1d", "arguments": {...}}
+    {"flexctrl_sweep": 2, "identity": "<sha256 of the sweep's arguments>", "kind": "1d", "arguments": {...}}
 
 then one line per finished sample, in completion order, each holding the sample's ``index`` (its
 position in the sweep's sample list), the Monte Carlo ``seed`` where there is one, the stiffnesses
-``sigma<j>`` [N m/rad] and the metrics. A line is written with a single unbuffered ``os.write``
+``sigma<j>`` [N m/rad], the metrics, and last ``row_sha256``: the SHA-256 of the row's other fields
+as canonical JSON (:func:`row_checksum`: sorted keys, no spaces). A row whose checksum does not
+match (a value changed after it was written) is refused on resume and by :func:`read_results`, with
+its line number; the checksum is not part of the rows a :class:`SweepResult` holds. Format version 1
+(rows without checksums) is refused with a message saying so. A line is written with a single unbuffered ``os.write``
 as soon as its sample is in (so a killed process loses nothing it finished), and the file is
 ``fsync``-ed after every completed task (a chunk of samples; ``chunk_size=1`` syncs every row).
 
@@ -22,6 +26,7 @@ A restart with different arguments (another identity) is refused. The final tabl
 from __future__ import annotations
 
 import csv
+import hashlib
 import io
 import json
 import math
@@ -33,13 +38,49 @@ import numpy as np
 
 from ..errors import ParameterError
 
-__all__ = ["SweepResult", "ResultsFile", "read_results", "FORMAT_VERSION"]
+__all__ = ["SweepResult", "ResultsFile", "read_results", "row_checksum", "FORMAT_VERSION", "CHECKSUM_KEY"]
 
-FORMAT_VERSION = 1
+#: version 2: every row carries ``row_sha256``
+FORMAT_VERSION = 2
+#: the row field holding its checksum
+CHECKSUM_KEY = "row_sha256"
+
+_RESTART = "start afresh with another results file (flexctrl run: another --out, or --force) or delete the file"
 
 
 def _dumps(obj) -> str:
     return json.dumps(obj, sort_keys=False, allow_nan=True, separators=(",", ":"))
+
+
+def row_checksum(row: dict) -> str:
+    """SHA-256 (hex) of a row without its ``row_sha256``, as canonical JSON (sorted keys, no spaces).
+
+    Floats are written by ``repr`` (shortest round-trip), so a row read back hashes to the same value.
+    """
+    body = {k: v for k, v in row.items() if k != CHECKSUM_KEY}
+    return hashlib.sha256(json.dumps(body, sort_keys=True, allow_nan=True, separators=(",", ":")).encode()).hexdigest()
+
+
+def _check_header(head, path: str) -> None:
+    """Refuse a header that is not this format's (raises ParameterError)."""
+    if not isinstance(head, dict) or "flexctrl_sweep" not in head:
+        raise ParameterError(f"results: {path!r} exists and is not a flexctrl sweep results file; {_RESTART}")
+    if head["flexctrl_sweep"] != FORMAT_VERSION:
+        raise ParameterError(f"results: {path!r} is in results format {head['flexctrl_sweep']!r}, this flexctrl reads "
+                             f"format {FORMAT_VERSION} (rows with checksums); it cannot be resumed: {_RESTART}")
+
+
+def _verified_row(line: bytes, lineno: int, path: str) -> dict:
+    """A row line parsed and its checksum checked; ValueError if it is not a row at all."""
+    row = json.loads(line)
+    if not isinstance(row, dict) or "index" not in row:
+        raise ValueError
+    stored = row.pop(CHECKSUM_KEY, None)
+    if stored != row_checksum(row):
+        what = "has no checksum" if stored is None else "does not match its checksum"
+        raise ParameterError(f"results: line {lineno} of {path!r} (sample index {row.get('index')!r}) {what}: it was "
+                             f"changed after it was written; {_RESTART}")
+    return row
 
 
 class ResultsFile:
@@ -118,24 +159,20 @@ class ResultsFile:
             head = json.loads(lines[0])
         except ValueError:
             head = None
-        if not isinstance(head, dict) or "flexctrl_sweep" not in head:
-            raise ParameterError(
-                f"results: {self.path!r} exists and is not a flexctrl sweep results file; pass a new path or "
-                "delete the file"
-            )
+        _check_header(head, self.path)
         if head.get("identity") != self.identity:
             raise ParameterError(
                 f"results: {self.path!r} was written by a sweep with different arguments (identity "
                 f"{str(head.get('identity'))[:16]}..., these arguments give {self.identity[:16]}...); resume it "
-                "with its original arguments, or pass a new results path (or delete the file) to start afresh"
+                f"with its original arguments, or {_RESTART}"
             )
         end = len(lines[0]) + 1
         rows = []
         for k, line in enumerate(lines[1:], start=2):
             try:
-                row = json.loads(line)
-                if not isinstance(row, dict) or "index" not in row:
-                    raise ValueError
+                row = _verified_row(line, k, self.path)
+            except ParameterError:
+                raise
             except ValueError:
                 if k == len(lines) and not tail:
                     # the last line is unreadable although complete: a row and its newline are
@@ -145,7 +182,7 @@ class ResultsFile:
                     return end
                 raise ParameterError(
                     f"results: line {k} of {self.path!r} is not a result row (the file is corrupt before its "
-                    "last line, which a crash cannot cause); delete it or pass a new path"
+                    f"last line, which a crash cannot cause); {_RESTART}"
                 ) from None
             rows.append(row)
             end += len(line) + 1
@@ -153,9 +190,10 @@ class ResultsFile:
         return end
 
     def append(self, rows) -> None:
-        """Write rows, one ``os.write`` each (unbuffered: in the OS as soon as written)."""
+        """Write rows with their checksums, one ``os.write`` each (unbuffered: in the OS as soon as written)."""
         for row in rows:
-            os.write(self._fd, (_dumps(row) + "\n").encode())
+            row = {k: v for k, v in row.items() if k != CHECKSUM_KEY}
+            os.write(self._fd, (_dumps({**row, CHECKSUM_KEY: row_checksum(row)}) + "\n").encode())
 
     def sync(self) -> None:
         """fsync the file (after each completed task)."""
@@ -178,20 +216,28 @@ class ResultsFile:
 
 
 def read_results(path) -> tuple[dict, list[dict]]:
-    """The header and the rows (sorted by ``index``) of a results file; a torn last line is ignored."""
+    """The header and the rows (sorted by ``index``, checksums checked and removed) of a results file.
+
+    A torn last line is ignored; a row failing its checksum raises ParameterError with its line.
+    """
+    path = os.fspath(path)
     with open(path, "rb") as f:
         data = f.read()
     lines = data.split(b"\n")
     lines.pop()
     if not lines:
-        raise ParameterError(f"{os.fspath(path)!r} holds no complete header line")
-    head = json.loads(lines[0])
-    if not isinstance(head, dict) or "flexctrl_sweep" not in head:
-        raise ParameterError(f"{os.fspath(path)!r} is not a flexctrl sweep results file")
+        raise ParameterError(f"{path!r} holds no complete header line")
+    try:
+        head = json.loads(lines[0])
+    except ValueError:
+        head = None
+    _check_header(head, path)
     rows = []
-    for line in lines[1:]:
+    for k, line in enumerate(lines[1:], start=2):
         try:
-            rows.append(json.loads(line))
+            rows.append(_verified_row(line, k, path))
+        except ParameterError:
+            raise
         except ValueError:
             break
     rows.sort(key=lambda r: r["index"])

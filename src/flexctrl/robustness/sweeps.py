@@ -227,7 +227,8 @@ class Uniform:
     def _check(self, joint: int, nominal: float) -> None:
         if not self.low <= nominal <= self.high:
             raise ParameterError(
-                f"Uniform(low={self.low:g}, high={self.high:g}) N m/rad for joint {joint} excludes its nominal "
+                f"Uniform(low={self.low:g}, high={self.high:g}) N m/rad for joint {joint + 1} (index {joint}) excludes its "
+                f"nominal "
                 f"stiffness {nominal:g} N m/rad (the controller's design point); choose a range containing it, "
                 f"e.g. Uniform(low={nominal / 2:g}, high={nominal * 2:g})"
             )
@@ -532,7 +533,7 @@ def _check_joint(arm, joint, name="joint"):
                              f"got {joint!r}")
     s0 = arm.links[joint].joint_stiffness
     if not (0 < s0 < math.inf):
-        raise ParameterError(f"the nominal joint_stiffness of joint {joint} must be finite and > 0 N m/rad to "
+        raise ParameterError(f"the nominal joint_stiffness of joint {joint + 1} (index {joint}) must be finite and > 0 N m/rad to "
                              f"sweep it, got {s0!r}")
     return int(joint)
 
@@ -552,7 +553,7 @@ def _check_range(arm, joint, rng, name="stiffness_range"):
         raise ParameterError(f"{name} needs low < high, got {rng!r}")
     if not lo <= s0 <= hi:
         raise ParameterError(
-            f"{name} {rng!r} N m/rad excludes the nominal stiffness {s0:g} N m/rad of joint {joint} (the design "
+            f"{name} {rng!r} N m/rad excludes the nominal stiffness {s0:g} N m/rad of joint {joint + 1} (index {joint}; the design "
             f"point); widen it, e.g. ({min(lo, s0 / 2):g}, {max(hi, s0 * 2):g})"
         )
     return lo, hi
@@ -681,12 +682,14 @@ def _run(*, kind, label, controller, arm, joints, stiffness, n_modes_truth, conf
                 if not (isinstance(k, int) and 0 <= k < n) or k in done:
                     store.close()
                     raise ParameterError(f"results: {store.path!r} holds an invalid or repeated sample index {k!r}; "
-                                         "the file is corrupt: delete it or pass a new path")
+                                         "the file is corrupt: delete it, or start afresh with another results file (flexctrl run: another "
+                                         "--out, or --force)")
                 for c, j in enumerate(joints):
                     if row.get(f"sigma{j + 1}") != float(stiffness[k, c]):
                         store.close()
                         raise ParameterError(f"results: row {k} of {store.path!r} has another stiffness than this "
-                                             "sweep's sample; the file is corrupt: delete it or pass a new path")
+                                             "sweep's sample; the file is corrupt: delete it, or start afresh with another results "
+                                             "file (flexctrl run: another --out, or --force)")
                 done[k] = row
         n_resumed = len(done)
         todo = np.array([k for k in range(n) if k not in done], dtype=int)

@@ -75,7 +75,8 @@ def _validate(arm: Arm, stiffness: dict) -> None:
         if isinstance(j, bool) or not isinstance(j, (int, np.integer)) or not 0 <= j < n:
             raise ParameterError(f"joint must be an index in [0, {n - 1}], got {j!r}")
         if not (sigma > 0) or math.isnan(sigma) or math.isinf(sigma):
-            raise ParameterError(f"joint_stiffness of joint {j} must be finite and > 0 N m/rad, got {sigma!r}")
+            raise ParameterError(f"joint_stiffness of joint {j + 1} (index {j}) must be finite and > 0 N m/rad, "
+                                 f"got {sigma!r}")
 
 
 def with_joint_stiffness(arm: Arm, stiffness: dict) -> Arm:
