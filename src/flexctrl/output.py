@@ -108,8 +108,9 @@ def _refusal(out: Path, identity: str, marker) -> str | None:
     if marker:
         if marker["design_sha256"] == identity:
             return None
-        return (f"--out {str(out)!r} holds the results of another design ({marker.get('name', '?')!r} from "
-                f"{marker.get('source', '?')}); {fix}")
+        return (f"--out {str(out)!r} holds the results of another design or of other settings "
+                f"({marker.get('name', '?')!r} from {marker.get('source', '?')}, identity "
+                f"{marker['design_sha256'][:12]}, this one {identity[:12]}); {fix}")
     found = _other_results(out)
     if found:
         return f"--out {str(out)!r} holds flexctrl results of an unidentified design ({', '.join(found[:3])}); {fix}"

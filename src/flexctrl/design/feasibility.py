@@ -5,8 +5,7 @@ Two kinds of check, both cheap (no closed-loop run, no nonlinear model):
 * :func:`check_scales` (arithmetic only): every derived scale of every link is a finite, non-zero
   float64 (mass rho l, inertia rho l^3 / 3, time scale tau = l^2 sqrt(rho / EI), K = sigma l / EI),
   the hub and the payload are within :data:`RATIO_LIMIT` of the link they sit on, the lumped tip
-  bodies' groups Lambda, Gamma, mu are finite and at most :data:`GROUP_LIMIT`, joint angles are at
-  most :data:`ANGLE_LIMIT` rad, and the robustness study's stiffness factors stay within
+  bodies' groups Lambda, Gamma, mu are finite and at most :data:`GROUP_LIMIT`, and the robustness study's stiffness factors stay within
   1 / :data:`STIFFNESS_FACTOR_LIMIT` .. :data:`STIFFNESS_FACTOR_LIMIT` of the nominal.
 * :func:`check_feasibility` (the design steps of a run): the linearised design and truth models,
   every controller designed on the design model exactly as the run designs it (the Riccati
@@ -27,7 +26,7 @@ import numpy as np
 
 from .schema import Problem
 
-__all__ = ["check_scales", "check_feasibility", "RATIO_LIMIT", "GROUP_LIMIT", "ANGLE_LIMIT",
+__all__ = ["check_scales", "check_feasibility", "RATIO_LIMIT", "GROUP_LIMIT",
            "STIFFNESS_FACTOR_LIMIT", "SAMPLES_PER_RUN_MIN", "FREQUENCY_SCALE_LIMIT", "GRAVITY_LIMIT"]
 
 #: hub inertia / link inertia and payload / link ratios allowed (either way)
@@ -38,8 +37,6 @@ FREQUENCY_SCALE_LIMIT = 1e9
 GRAVITY_LIMIT = 1e4
 #: largest tip-body group Lambda, Gamma, |mu| of a link's mode problem
 GROUP_LIMIT = 1e8
-#: largest |joint angle| [rad] of start, goal and configuration (~160 turns)
-ANGLE_LIMIT = 1e3
 #: robustness stiffness factors are within [1 / this, this] x nominal
 STIFFNESS_FACTOR_LIMIT = 1e6
 #: a closed-loop run has at least this many samples (t_final / dt)
@@ -119,17 +116,6 @@ def _payload_scales(arm, out: list) -> bool:
     return ok
 
 
-def _angles(design, out: list) -> None:
-    d = design.data
-    lists = [("maneuver.start", d.get("maneuver", {}).get("start")), ("maneuver.goal", d.get("maneuver", {}).get("goal")),
-             ("models.configuration", d.get("models", {}).get("configuration"))]
-    for key, values in lists:
-        for j, v in enumerate(values or ()):
-            if not abs(v) <= ANGLE_LIMIT:
-                out.append(Problem(f"{key}[{j}]", f"expected a joint angle within +/-{ANGLE_LIMIT:g} rad (joint {j + 1}), "
-                                                  f"got {v!r}"))
-
-
 def _robustness(design, out: list) -> None:
     rb = design.robustness
     lo, hi = 1 / STIFFNESS_FACTOR_LIMIT, STIFFNESS_FACTOR_LIMIT
@@ -153,7 +139,6 @@ def _robustness(design, out: list) -> None:
 def check_scales(design) -> list[Problem]:
     """Arithmetic checks of a loaded design (see module docstring); no model is built."""
     out: list[Problem] = []
-    _angles(design, out)
     arm = design.arm
     if arm is None:
         return out
@@ -163,8 +148,8 @@ def check_scales(design) -> list[Problem]:
     if arm.gravity > GRAVITY_LIMIT:
         out.append(Problem("arm.gravity", f"expected at most {GRAVITY_LIMIT:g} m/s^2 (about 1000 g), got {arm.gravity:g}"))
         ok = False
-    elif arm.gravity > 0 and not all(math.isfinite(arm.gravity * link.linear_density * link.length ** 2)
-                                   for link in arm.links):
+    elif ok and arm.gravity > 0 and not all(math.isfinite(arm.gravity * link.linear_density * link.length * link.length)
+                                          for link in arm.links):
         out.append(Problem("arm.gravity", f"{arm.gravity:g} m/s^2 makes the gravity torques overflow"))
         ok = False
     if ok:

@@ -240,8 +240,9 @@ def _build(data: dict, source: str, problems: list[Problem]) -> Design | None:
     dm = _per_link("models.design_modes", models["design_modes"], n, problems, int)
     tm = _per_link("models.truth_modes", models["truth_modes"], n, problems, int)
     if dm and tm and any(t < d for d, t in zip(dm, tm)):
-        problems.append(Problem("models.truth_modes", f"expected >= design_modes {list(dm)} on every link (the truth "
-                                                      f"plant has more modes than the design), got {list(tm)}"))
+        problems.append(Problem("models.truth_modes", f"expected >= design_modes on every link (models.design_modes = "
+                                                      f"{list(dm)}: the truth plant has more modes than the design), "
+                                                      f"got {list(tm)}"))
     maneuver = t_final = limit = None
     if "maneuver" in data:
         m = data["maneuver"]
@@ -252,7 +253,8 @@ def _build(data: dict, source: str, problems: list[Problem]) -> Design | None:
             maneuver = Maneuver(start=tuple(m["start"]), goal=tuple(m["goal"]), duration=m["duration"])
             t_final = float(m["t_final"])
             if t_final < m["duration"]:
-                problems.append(Problem("maneuver.t_final", f"expected >= duration {m['duration']} s, got {t_final}"))
+                problems.append(Problem("maneuver.t_final", f"expected >= maneuver.duration = {m['duration']:g} s, "
+                                                               f"got {t_final:g}"))
         if "torque_limit" in m:
             limit = _per_link("maneuver.torque_limit", m["torque_limit"], n, problems)
             if limit and arm.gravity > 0 and maneuver is not None:

@@ -57,7 +57,11 @@ class Table:
     min_items: int = 1
 
 
+#: largest |joint angle| [rad] of start, goal and configuration (~160 turns; sin/cos stay exact to ~1e-13)
+ANGLE_LIMIT = 1e3
+
 _POS = dict(minimum=0.0, exclusive_minimum=True)
+_ANGLE = dict(minimum=-ANGLE_LIMIT, maximum=ANGLE_LIMIT)
 _NONNEG = dict(minimum=0.0)
 
 LINK = Section("One flexible link and its actuator (SI units).", {
@@ -91,7 +95,9 @@ SCHEMA = Section("A flexctrl design.", {
                               default=2, minimum=1),
         "truth_modes": Field("int_or_ints", "modes per link of the truth plant (>= design_modes)", default=4,
                              minimum=1),
-        "configuration": Field("floats", "joint angles of the linearisation (default: maneuver start)", "rad"),
+        "configuration": Field("floats", f"joint angles of the linearisation, within +/-{ANGLE_LIMIT:g} (default: "
+                                                 "maneuver start)", "rad",
+                               **_ANGLE),
         "include_first_moment": Field("bool", "lumping: keep MD of the distal structure in each link's tip body",
                                       default=True),
         "truth": Field("str", "truth plant of the closed-loop runs", default="nonlinear",
@@ -116,8 +122,8 @@ SCHEMA = Section("A flexctrl design.", {
                                     default=0.3, **_POS),
     })),
     "maneuver": Section("The rest-to-rest move every controller performs.", {
-        "start": Field("floats", "initial joint angles", "rad", required=True),
-        "goal": Field("floats", "final joint angles", "rad", required=True),
+        "start": Field("floats", f"initial joint angles, within +/-{ANGLE_LIMIT:g}", "rad", required=True, **_ANGLE),
+        "goal": Field("floats", f"final joint angles, within +/-{ANGLE_LIMIT:g}", "rad", required=True, **_ANGLE),
         "duration": Field("float", "move duration (quintic profile; 0: step)", "s", required=True, **_NONNEG),
         "t_final": Field("float", "simulated time", "s", required=True, **_POS),
         "torque_limit": Field("float_or_floats", "actuator saturation |tau_i| <= limit", "N m", **_POS),
