@@ -123,8 +123,12 @@ nav:
           - flexctrl.design: api/flexctrl.design.md
           - flexctrl.design.schema: api/flexctrl.design.schema.md
           - flexctrl.design.loader: api/flexctrl.design.loader.md
+          - flexctrl.design.limits: api/flexctrl.design.limits.md
+          - flexctrl.design.feasibility: api/flexctrl.design.feasibility.md
+          - flexctrl.design.validation: api/flexctrl.design.validation.md
       - flexctrl.report: api/flexctrl.report.md
       - flexctrl.io: api/flexctrl.io.md
+      - flexctrl.output: api/flexctrl.output.md
       - flexctrl.plotting: api/flexctrl.plotting.md
       - flexctrl.seed: api/flexctrl.seed.md
       - flexctrl.cli: api/flexctrl.cli.md

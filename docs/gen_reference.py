@@ -41,7 +41,11 @@ before it writes anything; `--set key.path=value` (TOML syntax, e.g.
 above, the loader checks the rules between keys: one value per link or joint where a list is
 given, `truth_modes >= design_modes`, sensors and `Q` keys that are outputs of the arm, a
 robustness range containing the nominal stiffness, torque limits that can hold the arm against
-gravity.
+gravity. Then both commands validate what a run would fail on (`flexctrl.design.validation`):
+derived scales that are finite float64 numbers, the work the design implies (states, RK4 substeps
+per sample, samples per run, memory, robustness samples) against documented limits that
+`--allow-large` raises on purpose, and the models, controllers (Riccati equations) and input
+shapers designed as the run designs them; see [the command-line how-to](howto/cli.md#limits).
 
 From Python, `flexctrl.design.load_design(path)` returns the validated `Design` (the same
 `Arm`, `Maneuver` and controller specifications the API uses) or raises `DesignError`, whose
