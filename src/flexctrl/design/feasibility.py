@@ -9,8 +9,9 @@ Two kinds of check, both cheap (no closed-loop run, no nonlinear model):
   1 / :data:`STIFFNESS_FACTOR_LIMIT` .. :data:`STIFFNESS_FACTOR_LIMIT` of the nominal.
 * :func:`check_feasibility` (the design steps of a run): the linearised design and truth models,
   every controller designed on the design model exactly as the run designs it (the Riccati
-  equations of LQG/LQI; an MPC's or NMPC's LQR on the same weights), and every input shaper from
-  the closed-loop modes lighter than ``shaper_max_damping``.
+  equations of LQG/LQI; an MPC's or NMPC's LQR on the same weights), the closed loop of every
+  linear controller on the design model (finite poles: absurd gains are refused here), and every
+  input shaper from the closed-loop modes lighter than ``shaper_max_damping``.
 
 Each returns a list of :class:`~flexctrl.design.schema.Problem` naming the key to change (a
 failing derived quantity names the input whose magnitude is the most extreme; messages name links
@@ -219,7 +220,7 @@ def check_feasibility(design) -> list[Problem]:
     from ..controllers.shaping import input_shaper
     from ..models.linearize import coupled_model
     from ..report import build_controller
-    from ..robustness.closed_loop import closed_loop_modes
+    from ..robustness.closed_loop import closed_loop, closed_loop_modes
 
     out: list[Problem] = []
     if design.arm is None:
@@ -253,7 +254,17 @@ def check_feasibility(design) -> list[Problem]:
                 out.append(Problem(p, f"{spec.type} design of {spec.name!r} fails on the design model "
                                       f"({_one_line(exc)}){_design_hint(design, dm, spec.dt)}"))
                 continue
-            if ctl is None or o.get("shaper", "none") == "none":
+            if ctl is None:
+                continue
+            try:  # the robustness study and the report analyse this loop: it must be a finite system
+                poles = closed_loop(ctl, dm).poles()
+                if not np.all(np.isfinite(poles)):
+                    raise ArithmeticError("its poles are not finite")
+            except Exception as exc:  # noqa: BLE001
+                out.append(Problem(p, f"the closed loop of {spec.name!r} on the design model cannot be analysed "
+                                      f"({_one_line(exc)}); check its gains"))
+                continue
+            if o.get("shaper", "none") == "none":
                 continue
             try:
                 wn, zeta = closed_loop_modes(ctl, dm)
