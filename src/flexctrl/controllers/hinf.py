@@ -22,10 +22,11 @@ Weights (scalar times identity):
 - W_U: a constant ``effort_weight`` on K S (needed: the plant is strictly proper, so without it
   the problem is singular).
 
-``control.mixsyn`` (SLICOT sb10ad through slycot) returns K and gamma =
-||[W_S S; W_U K S; W_T T]||_inf. K is reduced by balanced truncation (``control.balred``, unstable
+``control.mixsyn`` (SLICOT sb10ad through slycot) returns K and its estimate gamma of the optimal
+||[W_S S; W_U K S; W_T T]||_inf; the norm K achieves is measured (:func:`weighted_norm`: it can
+exceed gamma by the gamma iteration's tolerance, ~0.3 % seen). K is reduced by balanced truncation (``control.balred``, unstable
 part kept) to the smallest order whose controller still stabilises the design plant with a
-weighted norm within ``reduction_tolerance`` of gamma and whose sampled loop on the nominal truth
+weighted norm within ``reduction_tolerance`` of the full-order one and whose sampled loop on the nominal truth
 plant is stable, then discretised with Tustin's method at dt: the bilinear map takes the stable
 left half plane onto the unit disk (a stable K stays stable) and keeps the frequency response up
 to the warping omega_d = (2/dt) tan(omega dt / 2), negligible below the bandwidth at these sample
@@ -41,6 +42,7 @@ from dataclasses import dataclass, field
 
 import control
 import numpy as np
+import scipy.optimize
 
 from ..errors import ParameterError, SolverError
 from ..params import Arm
@@ -150,12 +152,29 @@ def fit_uncertainty_weight(omega, envelope, *, order: int = 2, margin: float = 1
 
 
 def weighted_norm(G, K, WS, WU, WT, omega) -> float:
-    """max over ``omega`` of sigma_max of the closed loop [W_S S; W_U K S; W_T T] (the lft of ``control.augw``)."""
+    """||[W_S S; W_U K S; W_T T]||_inf of the loop (the lower LFT of ``control.augw`` with K).
+
+    sigma_max on the grid ``omega`` [rad/s], then each of the five largest local maxima refined by
+    bounded Brent search in log(omega) between its grid neighbours (a lightly damped peak falls
+    between grid points).
+    """
     P = control.augw(G, WS, WU, WT)
-    ny = G.noutputs
-    cl = P.lft(control.ss(K), nu=G.ninputs, ny=ny)
-    H = _response(np.asarray(cl.A), np.asarray(cl.B), np.asarray(cl.C), np.asarray(cl.D), np.asarray(omega, float))
-    return float(np.max(np.linalg.norm(H, ord=2, axis=(1, 2))))
+    cl = P.lft(control.ss(K), nu=G.ninputs, ny=G.noutputs)
+    mats = [np.asarray(m, float) for m in control.ssdata(cl)]
+    w = np.asarray(omega, float)
+
+    def sigma(x):
+        return np.linalg.norm(_response(*mats, np.atleast_1d(x)), ord=2, axis=(1, 2))
+
+    h = sigma(w)
+    best = float(np.max(h))
+    peaks = [k for k in range(1, w.size - 1) if h[k] >= h[k - 1] and h[k] >= h[k + 1]]
+    for k in sorted(peaks, key=lambda i: -h[i])[:5]:
+        r = scipy.optimize.minimize_scalar(lambda u: -float(sigma(math.exp(u))[0]),
+                                           bounds=(math.log(w[k - 1]), math.log(w[k + 1])), method="bounded",
+                                           options={"xatol": 1e-10})
+        best = max(best, -float(r.fun))
+    return best
 
 
 @dataclass(frozen=True, kw_only=True, eq=False)
@@ -167,9 +186,12 @@ class HinfDesign:
     controller : LinearController
         The reduced, discretised (Tustin) controller; sensors ``theta1..n``.
     gamma : float
-        ||[W_S S; W_U K S; W_T T]||_inf of the full-order K on the design plant (sb10ad).
+        sb10ad's estimate of the optimal ||[W_S S; W_U K S; W_T T]||_inf (from its gamma iteration;
+        the synthesised K can exceed it slightly, by the iteration's tolerance).
+    norm : float
+        That norm achieved by the full-order K on the design plant (:func:`weighted_norm`).
     reduced_norm : float
-        The same norm of the reduced continuous controller, on a frequency grid.
+        The same norm of the reduced continuous controller.
     order, full_order : int
         States of the reduced and of the synthesised controller.
     K_full, K_reduced : control.StateSpace
@@ -193,6 +215,7 @@ class HinfDesign:
 
     controller: LinearController
     gamma: float
+    norm: float
     reduced_norm: float
     order: int
     full_order: int
@@ -326,12 +349,15 @@ def hinf_design(arm: Arm, *, joints, stiffness_range, n_modes_truth, dt: float, 
         raise SolverError(f"H-infinity synthesis (sb10ad) failed: {exc}") from None
     gamma = float(info[0])
     grid = np.unique(np.concatenate([w, np.geomspace(1e-3 * bandwidth, w[0], 50)]))
-    Kr, kn = _reduce(G, K, WSm, WUm, WTm, gamma, grid, order, reduction_tolerance, plants, dt, rows)
+    full_norm = weighted_norm(G, K, WSm, WUm, WTm, grid)
+    Kr, kn = _reduce(G, K, WSm, WUm, WTm, full_norm, grid, order, reduction_tolerance, plants, dt, rows)
     rs = _complementary_bound(G, Kr, WT, grid)
     Kd = control.c2d(Kr, dt, method="tustin")
-    info = dict(gamma=gamma, order=Kr.nstates, full_order=K.nstates, bandwidth=bandwidth, discretisation="tustin")
+    info = dict(gamma=gamma, norm=full_norm, reduced_norm=kn, order=Kr.nstates, full_order=K.nstates,
+                bandwidth=bandwidth, discretisation="tustin")
     c = _as_linear_controller(Kd, dt, n, cfg, plants.nominal.u0, info)
-    return HinfDesign(controller=c, gamma=gamma, reduced_norm=kn, order=Kr.nstates, full_order=K.nstates, K_full=K,
+    return HinfDesign(controller=c, gamma=gamma, norm=full_norm, reduced_norm=kn, order=Kr.nstates,
+                      full_order=K.nstates, K_full=K,
                       K_reduced=Kr, design_plant=G, W_S=WS, W_T=WT, W_U=float(effort_weight), omega=w, envelope=ell,
                       bandwidth=float(bandwidth), shift=eps, robust_stability_bound=rs)
 
