@@ -82,6 +82,7 @@ nav:
       - Simulate on a truth plant: howto/simulate.md
       - Run a robustness study: howto/robustness.md
       - Run a study on Dask: howto/dask.md
+      - Design for a stiffness range: howto/robust-design.md
       - Use the command line: howto/cli.md
   - API reference:
       - Overview: api/index.md
@@ -103,6 +104,7 @@ nav:
           - flexctrl.controllers.base: api/flexctrl.controllers.base.md
           - flexctrl.controllers.pd: api/flexctrl.controllers.pd.md
           - flexctrl.controllers.lqr: api/flexctrl.controllers.lqr.md
+          - flexctrl.controllers.hinf: api/flexctrl.controllers.hinf.md
           - flexctrl.controllers.shaping: api/flexctrl.controllers.shaping.md
           - flexctrl.controllers.shaping_plots: api/flexctrl.controllers.shaping_plots.md
           - flexctrl.controllers.mpc: api/flexctrl.controllers.mpc.md
@@ -117,6 +119,8 @@ nav:
           - flexctrl.robustness.interval: api/flexctrl.robustness.interval.md
           - flexctrl.robustness.evaluate: api/flexctrl.robustness.evaluate.md
           - flexctrl.robustness.sweeps: api/flexctrl.robustness.sweeps.md
+          - flexctrl.robustness.structures: api/flexctrl.robustness.structures.md
+          - flexctrl.robustness.tuning: api/flexctrl.robustness.tuning.md
           - flexctrl.robustness.results: api/flexctrl.robustness.results.md
           - flexctrl.robustness.plots: api/flexctrl.robustness.plots.md
       - Design files:

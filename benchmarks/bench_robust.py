@@ -88,7 +88,10 @@ def main():
 
 
 def _iv(iv):
-    return f"[{iv.lower if iv.lower is None else round(iv.lower, 2)}, {iv.upper if iv.upper is None else round(iv.upper, 2)}]"
+    def end(v):
+        return "-" if v is None else f"{v:.2f}"
+
+    return f"[{end(iv.lower)}, {end(iv.upper)}]"
 
 
 if __name__ == "__main__":

@@ -24,20 +24,22 @@ Weights (scalar times identity):
 
 ``control.mixsyn`` (SLICOT sb10ad through slycot) returns K and its estimate gamma of the optimal
 ||[W_S S; W_U K S; W_T T]||_inf; the norm K achieves is measured (:func:`weighted_norm`: it can
-exceed gamma by the gamma iteration's tolerance, ~0.3 % seen). K is reduced by balanced truncation (``control.balred``, unstable
-part kept) to the smallest order whose controller still stabilises the design plant with a
-weighted norm within ``reduction_tolerance`` of the full-order one and whose sampled loop on the nominal truth
-plant is stable, then discretised with Tustin's method at dt: the bilinear map takes the stable
-left half plane onto the unit disk (a stable K stays stable) and keeps the frequency response up
-to the warping omega_d = (2/dt) tan(omega dt / 2), negligible below the bandwidth at these sample
-rates; ZOH would be exact only for piecewise-constant inputs, which the controller's error signal
-is not. The result is a :class:`~flexctrl.controllers.base.LinearController`, so simulation,
-stability intervals, sweeps and loop margins take it like any linear controller.
+exceed gamma by the gamma iteration's tolerance, ~0.3 % seen). K is reduced by balanced truncation
+(``control.balred``, unstable part kept) to the smallest order whose controller still stabilises the
+design plant with a weighted norm within ``reduction_tolerance`` of the full-order one and whose
+sampled loop on the nominal truth plant is stable, then discretised with Tustin's method at dt: the
+bilinear map takes the stable left half plane onto the unit disk (a stable K stays stable) and keeps
+the frequency response up to the warping omega_d = (2/dt) tan(omega dt / 2), negligible below the
+bandwidth at these sample rates; ZOH would be exact only for piecewise-constant inputs, which the
+controller's error signal is not. The result is a
+:class:`~flexctrl.controllers.base.LinearController`, so simulation, stability intervals, sweeps and
+loop margins take it like any linear controller.
 """
 
 from __future__ import annotations
 
 import math
+import warnings
 from dataclasses import dataclass, field
 
 import control
@@ -158,7 +160,9 @@ def weighted_norm(G, K, WS, WU, WT, omega) -> float:
     bounded Brent search in log(omega) between its grid neighbours (a lightly damped peak falls
     between grid points).
     """
-    P = control.augw(G, WS, WU, WT)
+    with warnings.catch_warnings():  # python-control's augw calls its own deprecated connect()
+        warnings.simplefilter("ignore", FutureWarning)
+        P = control.augw(G, WS, WU, WT)
     cl = P.lft(control.ss(K), nu=G.ninputs, ny=G.noutputs)
     mats = [np.asarray(m, float) for m in control.ssdata(cl)]
     w = np.asarray(omega, float)
@@ -344,7 +348,9 @@ def hinf_design(arm: Arm, *, joints, stiffness_range, n_modes_truth, dt: float, 
     WTm = control.append(*[control.ss(WT)] * n) if n > 1 else control.ss(WT)
     WUm = control.ss([], [], [], effort_weight * np.eye(n))
     try:
-        K, _, info = control.mixsyn(G, WSm, WUm, WTm)
+        with warnings.catch_warnings():  # python-control's augw calls its own deprecated connect()
+            warnings.simplefilter("ignore", FutureWarning)
+            K, _, info = control.mixsyn(G, WSm, WUm, WTm)
     except Exception as exc:  # noqa: BLE001 - slycot raises its own types; report as a solver failure
         raise SolverError(f"H-infinity synthesis (sb10ad) failed: {exc}") from None
     gamma = float(info[0])

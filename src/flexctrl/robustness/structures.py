@@ -70,7 +70,8 @@ def _resolve_bounds(names, initial, bounds, span):
 def _check_params(structure, params) -> np.ndarray:
     p = np.asarray(params, float).ravel()
     if p.shape != (len(structure.names),) or not np.all(np.isfinite(p)) or np.any(p <= 0):
-        raise ParameterError(f"params must be {len(structure.names)} positive values ordered as {list(structure.names)}, "
+        raise ParameterError(f"params must be {len(structure.names)} positive values ordered as "
+                             f"{list(structure.names)}, "
                              f"got {params!r}")
     return p
 
@@ -180,7 +181,8 @@ def _check_lq_fields(s):
     if not (isinstance(s.dt, (int, float)) and math.isfinite(s.dt) and s.dt > 0):
         raise ParameterError(f"dt must be a positive sample period in seconds, got {s.dt!r}")
     if not isinstance(s.Q, dict) or not s.Q:
-        raise ParameterError(f"Q must be a non-empty dict {{output name: weight}}, e.g. {{'theta1': 400.0}}, got {s.Q!r}")
+        raise ParameterError(f"Q must be a non-empty dict {{output name: weight}}, e.g. {{'theta1': 400.0}}, "
+                             f"got {s.Q!r}")
     object.__setattr__(s, "Q", {str(k): float(v) for k, v in s.Q.items()})
     _positive_vector("Q weights", list(s.Q.values()), len(s.Q))
     object.__setattr__(s, "sensors", tuple(s.sensors))
