@@ -113,7 +113,7 @@ nav:
           - flexctrl.controllers.qp: api/flexctrl.controllers.qp.md
       - flexctrl.maneuver: api/flexctrl.maneuver.md
       - flexctrl.simulation: api/flexctrl.simulation.md
-      - flexctrl.metrics: api/flexctrl.metrics.md
+      - flexctrl.performance: api/flexctrl.performance.md
       - Robustness:
           - flexctrl.robustness: api/flexctrl.robustness.md
           - flexctrl.robustness.truth: api/flexctrl.robustness.truth.md

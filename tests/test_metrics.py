@@ -1,4 +1,4 @@
-"""Metrics (flexctrl.metrics) and the run conventions of simulate: divergence, delay, preview, limits.
+"""Metrics (flexctrl.performance) and the run conventions of simulate: divergence, delay, preview, limits.
 
 Reference values are closed forms of analytic signals fed through hand-built results, loops written
 out by hand in the test, or physical arguments (an integrating loop at rest sits in the static
@@ -26,7 +26,7 @@ from flexctrl.controllers.lqr import lqg, lqr_design
 from flexctrl.controllers.pd import joint_pd
 from flexctrl.controllers.shaping import input_shaper
 from flexctrl.errors import ParameterError
-from flexctrl.metrics import MOVE_FLOOR, metrics
+from flexctrl.performance import MOVE_FLOOR, metrics
 from flexctrl.models.arm import arm_dynamics
 from flexctrl.models.linearize import coupled_model
 from flexctrl.params import Arm, Link

@@ -71,7 +71,16 @@ CONTRACT_NAMES = {
     "simulate": "flexctrl.simulation", "closed_loop": "flexctrl.robustness.closed_loop",
     "stability_interval": "flexctrl.robustness.interval", "linear_mpc": "flexctrl.controllers.mpc",
     "nonlinear_mpc": "flexctrl.controllers.nmpc", "run_design": "flexctrl.report",
+    "metrics": "flexctrl.performance", "loop_analysis": "flexctrl.robustness.loop_analysis",
+    "robust_tune": "flexctrl.robustness.tuning", "worst_case": "flexctrl.robustness.uncertain_analysis",
+    "robust_stability_margin": "flexctrl.robustness.uncertain_analysis", "Uncertainty": "flexctrl.robustness.uncertainty",
 }
+
+
+def test_metrics_stays_the_function_after_the_simulation_module_loads():
+    """A submodule named like a top-level function would replace it on first import (issue 10's contract)."""
+    code = "import flexctrl, flexctrl.simulation; assert callable(flexctrl.metrics), flexctrl.metrics"
+    subprocess.run([sys.executable, "-c", code], check=True)
 
 
 @pytest.mark.parametrize("name", sorted(CONTRACT_NAMES))

@@ -41,7 +41,17 @@ __getattr__, __dir__, _lazy_names = attach(__name__, {
     "robustness": ("closed_loop", "stability_interval", "StabilityInterval", "TruthPlants", "evaluate_sample",
                    "sweep_1d", "sweep_2d", "monte_carlo", "shaper_sweep", "SweepResult", "read_results",
                    "Uniform", "LogNormal"),
+    "performance": ("MOVE_FLOOR",),
+    "robustness.loop_analysis": ("loop_analysis", "LoopAnalysis", "LoopFrequencyResponse"),
+    "robustness.root_locus": ("stiffness_root_locus", "RootLocus"),
+    "robustness.uncertainty": ("Uncertainty",),
+    "robustness.uncertain_analysis": ("uncertainty_monte_carlo", "worst_case", "robust_stability_margin",
+                                      "WorstCase", "RobustMargin"),
+    "robustness.tuning": ("robust_tune", "RobustTuning", "TuningConstraints"),
+    "robustness.structures": ("PDStructure", "LQRStructure", "LQGStructure"),
+    "controllers.hinf": ("hinf_design", "HinfDesign"),
     "design": ("Design", "load_design"),
+    "design.validation": ("validate_design",),
     "report": ("run_design",),
 })
 __all__ = [
@@ -65,3 +75,13 @@ if TYPE_CHECKING:  # static analysers and IDEs see the names eagerly
                              evaluate_sample, monte_carlo, read_results, shaper_sweep, stability_interval, sweep_1d,
                              sweep_2d)
     from .simulation import Maneuver, Metrics, SimulationResult, metrics, simulate
+    from .performance import MOVE_FLOOR
+    from .robustness.loop_analysis import LoopAnalysis, LoopFrequencyResponse, loop_analysis
+    from .robustness.root_locus import RootLocus, stiffness_root_locus
+    from .robustness.uncertainty import Uncertainty
+    from .robustness.uncertain_analysis import (RobustMargin, WorstCase, robust_stability_margin,
+                                                uncertainty_monte_carlo, worst_case)
+    from .robustness.tuning import RobustTuning, TuningConstraints, robust_tune
+    from .robustness.structures import LQGStructure, LQRStructure, PDStructure
+    from .controllers.hinf import HinfDesign, hinf_design
+    from .design.validation import validate_design

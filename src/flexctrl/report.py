@@ -106,7 +106,7 @@ _METRIC_NOTE = ("Each cell is the worst joint (or link): settling within 2 % of 
 
 
 def _metric_cells(m) -> list:
-    """The controller-comparison cells of one run's :class:`~flexctrl.metrics.Metrics` (worst joint)."""
+    """The controller-comparison cells of one run's :class:`~flexctrl.performance.Metrics` (worst joint)."""
     if m.diverged:
         return ["diverged"] * len(_METRIC_HEADER)
 

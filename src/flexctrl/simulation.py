@@ -20,7 +20,7 @@ Conventions (docs/metrics.md):
   :data:`JOINT_RATE_BOUND`; the result is marked ``diverged`` and holds the samples up to and
   including that one.
 
-The metrics (:class:`Metrics`, :func:`metrics`) are defined in :mod:`flexctrl.metrics` and
+The metrics (:class:`Metrics`, :func:`metrics`) are defined in :mod:`flexctrl.performance` and
 re-exported here.
 """
 
@@ -38,7 +38,7 @@ import numpy as np
 from ._casadi import BufferedFunction
 from .errors import ParameterError
 from .maneuver import Maneuver
-from .metrics import Metrics, metrics
+from .performance import Metrics, metrics
 from .models.arm import ArmDynamics, resolve_compile
 from .models.linearize import CoupledModel, static_equilibrium
 
@@ -133,7 +133,7 @@ class _LinearPlant:
         self.K, self.Cq = np.asarray(plant.K), np.asarray(plant.Cq)
         self.names = tuple(plant.ss.output_labels)
         self.n = plant.ss.ninputs
-        self.lengths = [link.length for link in plant.dynamics.arm.links]
+        self.lengths = [] if plant.arm is None else [link.length for link in plant.arm.links]
 
     def _static_deviation(self, theta) -> np.ndarray:
         """Deviation state at rest with joint angles theta: K_dd ddelta = -K_dtheta dtheta (no torque on

@@ -69,8 +69,11 @@ class CoupledModel:
         Outputs at the operating point.
     configuration : tuple of float
         Joint angles theta0 [rad].
-    dynamics : ArmDynamics
-        The nonlinear model that was linearised.
+    dynamics : ArmDynamics or None
+        The nonlinear model that was linearised (None for a model assembled from matrices, as
+        :meth:`flexctrl.robustness.truth.TruthPlants.linear_plant` does).
+    arm : Arm or None
+        The SI parameters of the arm it models (``dynamics.arm`` when there is a nonlinear model).
     """
 
     ss: control.StateSpace
@@ -84,7 +87,12 @@ class CoupledModel:
     u0: np.ndarray = field(repr=False)
     y0: np.ndarray = field(repr=False)
     configuration: tuple[float, ...]
-    dynamics: ArmDynamics = field(repr=False)
+    dynamics: ArmDynamics | None = field(repr=False)
+    arm: Arm | None = field(default=None, repr=False)
+
+    def __post_init__(self) -> None:
+        if self.arm is None and self.dynamics is not None:
+            object.__setattr__(self, "arm", self.dynamics.arm)
 
     @property
     def omega_squared(self) -> np.ndarray:

@@ -5,7 +5,7 @@ damping ratio of its poles mapped to the s-plane (s = ln z / dt), stability-gate
 (each actuator loop broken in turn with the others closed: gain and phase margins, and the disk
 margin, from the loop's exact frequency response, :func:`loop_margins`), and optionally, from a
 simulation of the design's manoeuvre on the linear truth plant, settling time, overshoot, residual
-vibration, end-effector error and peak torque (:mod:`flexctrl.metrics`).
+vibration, end-effector error and peak torque (:mod:`flexctrl.performance`).
 """
 
 from __future__ import annotations
@@ -19,7 +19,7 @@ import scipy.optimize
 from scipy.linalg.lapack import dgeev as _dgeev
 
 from ..controllers.base import LinearController
-from ..metrics import metrics as run_metrics
+from ..performance import metrics as run_metrics
 from ..simulation import simulate
 from .closed_loop import check_delay, delay_augmented
 from .truth import TruthPlants, sample_column, sample_items
@@ -294,7 +294,7 @@ def evaluate_sample(controller: LinearController, plants: TruthPlants, stiffness
         of the oscillatory poles); if ``margins`` and stable, ``gain_margin_db<i>``,
         ``phase_margin_deg<i>`` and ``disk_margin<i>`` per actuator loop (NaN when unstable); if
         ``maneuver`` and stable, from a run of ``t_final`` seconds on the linear truth plant
-        (:func:`flexctrl.metrics.metrics`, NaN if not settled, undefined or diverged):
+        (:func:`flexctrl.performance.metrics`, NaN if not settled, undefined or diverged):
         ``settling_time<i>`` [s], ``overshoot<i>`` [%], ``residual_vibration_peak<j>`` [m],
         ``ee_error`` [m], ``peak_torque<i>`` [N m].
     """

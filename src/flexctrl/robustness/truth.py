@@ -484,7 +484,8 @@ class TruthPlants:
             a.setflags(write=False)
         return CoupledModel(ss=ss, M=M, D=np.diag(d), K=K, B=self._Bu.copy(), Cq=C[:, :nq].copy(),
                             Cv=C[:, nq:].copy(), x0=x0, u0=u0, y0=y0,
-                            configuration=tuple(float(v) for v in self.configuration), dynamics=None)
+                            configuration=tuple(float(v) for v in self.configuration), dynamics=None,
+                            arm=self.sample_arm(stiffness))
 
     def nominal_arm_dynamics(self):
         """Nonlinear truth dynamics at the nominal stiffness."""

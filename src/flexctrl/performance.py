@@ -1,5 +1,8 @@
 """Time-domain metrics of a closed-loop run, defined once (DESIGN 4.1; formulas in docs/metrics.md).
 
+The module is not called ``metrics`` on purpose: ``flexctrl.metrics`` is the function (a submodule
+of that name would replace it on the package as soon as it was imported).
+
 Every figure is measured against the manoeuvre's goal, never against where the run happened to end:
 settling with a hold window, overshoot in percent of the move, steady-state and end-effector errors
 against the goal in static equilibrium (the sag the model computes at the goal is not an error),
