@@ -111,6 +111,7 @@ nav:
           - flexctrl.controllers.mpc: api/flexctrl.controllers.mpc.md
           - flexctrl.controllers.nmpc: api/flexctrl.controllers.nmpc.md
           - flexctrl.controllers.qp: api/flexctrl.controllers.qp.md
+          - flexctrl.controllers.riccati: api/flexctrl.controllers.riccati.md
       - flexctrl.maneuver: api/flexctrl.maneuver.md
       - flexctrl.simulation: api/flexctrl.simulation.md
       - flexctrl.performance: api/flexctrl.performance.md

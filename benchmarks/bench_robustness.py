@@ -311,15 +311,15 @@ def main() -> None:
 
         def run_metrics(P):
             r = simulate(ctrl, P, t_final=1.3, reference=man)
-            return metrics(r, goal=man.goal, t_move=man.duration)
+            return metrics(r, man)
 
         t_man_old = cpu_us(lambda k: run_metrics(plants.plant({0: sig[k % 997]})), n=5, reps=3)
         t_man_new = cpu_us(lambda k: run_metrics(plants.linear_plant({0: sig[k % 997]})), n=5, reps=3)
         m_old, m_new = run_metrics(plants.plant({0: 150.0})), run_metrics(plants.linear_plant({0: 150.0}))
         man_diff = max(abs(a - b) / max(abs(a), 1e-300) for a, b in
-                       zip(list(m_old.peak_torque) + [m_old.residual_vibration, m_old.tip_error_rms],
-                           list(m_new.peak_torque) + [m_new.residual_vibration, m_new.tip_error_rms]))
-        man_settling_equal = m_old.settling_time == m_new.settling_time
+                       zip(list(m_old.peak_torque) + list(m_old.residual_vibration_peak) + [m_old.ee_error],
+                           list(m_new.peak_torque) + list(m_new.residual_vibration_peak) + [m_new.ee_error]))
+        man_settling_equal = bool(np.array_equal(m_old.settling_time, m_new.settling_time, equal_nan=True))
 
     print(f"eigen-analysis sample: two-link arm, truth {N_TRUTH}+{N_TRUTH} modes ({2 * plants.n_q} states), "
           f"LQG on 2+2 modes ({ctrl.Ac.shape[0]} states), closed loop {Acl.shape[0]} states")

@@ -121,7 +121,7 @@ def test_it_tracks_a_move_like_any_linear_controller(design):
     # error feedback: within a few % of the goal (W_S's low-frequency level A = 1e-2 leaves a slow
     # pole near -w_B A, so the last percent creeps in over tens of seconds)
     assert abs(res.output("theta1")[-1] - 0.5) < 0.05 * 0.5
-    assert np.isfinite(metrics(res, goal=m.goal, t_move=m.duration, band=0.05).settling_time[0])
+    assert np.isfinite(metrics(res, m, settling_band=0.05).settling_time[0])
 
 
 def test_bad_inputs_are_refused():

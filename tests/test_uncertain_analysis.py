@@ -296,15 +296,16 @@ def test_fast_manoeuvre_path_equals_the_rebuild(arm, lqi):
     man = Maneuver(start=(0.0, 0.0), goal=(0.2, -0.1), duration=0.3)
     sample = {0: 170.0, "payload_mass": 0.3}
     runs = [simulate(lqi, P, t_final=2.0, reference=man) for P in (plants.plant(sample), plants.linear_plant(sample))]
-    old, new = (metrics(r, goal=man.goal, t_move=man.duration) for r in runs)
-    assert new.settling_time == old.settling_time
-    for f in ("residual_vibration", "tip_error_rms", "tip_error_peak"):
-        assert getattr(new, f) == pytest.approx(getattr(old, f), rel=1e-9)
-    np.testing.assert_allclose(new.peak_torque, old.peak_torque, rtol=1e-9)
+    old, new = (metrics(r, man) for r in runs)
+    np.testing.assert_array_equal(new.settling_time, old.settling_time)
+    for f in ("residual_vibration_peak", "residual_vibration_rms", "overshoot", "peak_torque"):
+        np.testing.assert_allclose(getattr(new, f), getattr(old, f), rtol=1e-9)
+    assert new.ee_error == pytest.approx(old.ee_error, rel=1e-6, abs=1e-12)
     np.testing.assert_allclose(runs[1].y, runs[0].y, rtol=0, atol=1e-9 * np.max(np.abs(runs[0].y)))
     row = evaluate_sample(lqi, plants, sample, margins=False, maneuver=man, t_final=2.0)
-    assert row["settling_time1"] == old.settling_time[0] and row["sigma1"] == 170.0
-    assert row["residual_vibration"] == pytest.approx(old.residual_vibration, rel=1e-9)
+    np.testing.assert_array_equal(row["settling_time1"], old.settling_time[0])
+    assert row["sigma1"] == 170.0
+    assert row["residual_vibration_peak1"] == pytest.approx(old.residual_vibration_peak[0], rel=1e-9)
 
 
 # ------------------------------------------------------------------------------------------

@@ -73,7 +73,7 @@ class TuningConstraints:
     torque_limit : float or sequence of float, optional
         Actuator saturation in that simulation [N m].
     band : float
-        Settling band, fraction of the move (as :func:`flexctrl.simulation.metrics`).
+        Settling band, fraction of the move (``settling_band`` of :func:`flexctrl.performance.metrics`).
     """
 
     min_disk_margin: float | None = None
@@ -350,7 +350,7 @@ class _Evaluator:
             m = cons.maneuver
             res = simulate(c, self.plants.nominal, t_final=cons.t_final or 3 * m.duration + 1.0, reference=m,
                            torque_limit=cons.torque_limit)
-            st = run_metrics(res, goal=m.goal, t_move=m.duration, band=cons.band).settling_time
+            st = run_metrics(res, m, settling_band=cons.band).settling_time  # NaN where not settled
             ts = math.nan if any(math.isnan(v) for v in st) else float(max(st))
         viol = 0.0
         if cons.min_disk_margin is not None:
