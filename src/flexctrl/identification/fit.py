@@ -298,7 +298,12 @@ def _assemble(problem, arm, items, names, x_hat, chi2, exact, tol, max_relative_
         if ok.size:  # the determined unknowns, others held (their covariance is not finite)
             cov[np.ix_(ok, ok)] = np.linalg.inv(Jw[:, ok].T @ Jw[:, ok])
     se = np.sqrt(np.diag(cov))
-    lin = np.column_stack([p_hat - _Z95 * se, p_hat + _Z95 * se])
+    # linearised in the fit's coordinates: log for positive quantities (never below 0), else linear
+    se_x = np.array([e / v if is_log(k) else e for k, e, v in zip(names, se, p_hat)])
+    lin = np.array([_to_p((k,), [x - _Z95 * e])[0] for k, x, e in zip(names, x_hat, se_x)])
+    lin = np.column_stack([lin, [_to_p((k,), [x + _Z95 * e])[0] for k, x, e in zip(names, x_hat, se_x)]])
+    if any(not is_log(k) for k in names):
+        lin[:, 0] = np.where([is_log(k) for k in names], lin[:, 0], np.maximum(lin[:, 0], 0.0))
     prof = np.full((n, 2), np.nan)
     nonlin = np.full(n, np.nan)
     interval, methods = lin.copy(), ["linearised"] * n
@@ -314,14 +319,10 @@ def _assemble(problem, arm, items, names, x_hat, chi2, exact, tol, max_relative_
             if not identifiable[k]:
                 interval[k], methods[k] = (np.nan, np.nan), "not determined"
                 continue
-            xk_ends = [_to_x((names[k],), [v])[0] if (v > 0 or not is_log(names[k])) else -math.inf
-                       for v in lin[k]]
-            deltas = [(_profile_delta(problem, x_hat, chi2, k, max(x, 0.0) if not is_log(names[k]) else x)
-                       if math.isfinite(x) else math.inf) for x in xk_ends]
+            deltas = [_profile_delta(problem, x_hat, chi2, k, _to_x((names[k],), [v])[0]) for v in lin[k]]
             nonlin[k] = max(abs(d / CHI2_95 - 1.0) for d in deltas)
             if nonlin[k] > tol:
-                width = _Z95 * se[k] / (p_hat[k] if is_log(names[k]) else 1.0)
-                prof[k] = _profile_interval(problem, x_hat, chi2, k, width)
+                prof[k] = _profile_interval(problem, x_hat, chi2, k, _Z95 * se_x[k])
                 interval[k], methods[k] = prof[k], "profile likelihood"
     dof = m - n
     p_value = float(scipy.stats.chi2.sf(chi2, dof)) if dof > 0 else math.nan

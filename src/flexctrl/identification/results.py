@@ -45,7 +45,8 @@ class Identification:
         frequency: f = f_meas +- 1.96 std mapped through the monotone inverse), or
         ``"not determined"`` (NaN).
     linearised_interval : numpy.ndarray, shape (n, 2)
-        estimate -+ 1.96 standard_error.
+        x_hat -+ 1.96 se_x in the fit's coordinates x (log p for positive quantities, so the
+        interval is exp(log p_hat -+ 1.96 se / p_hat); p itself for the payload offset).
     profile_interval : numpy.ndarray, shape (n, 2)
         Profile-likelihood interval where computed (NaN elsewhere).
     nonlinearity : numpy.ndarray, shape (n,)
@@ -176,7 +177,7 @@ def identifiability_words(names, singular_values, vt, *, max_relative_std: float
 
     A direction v (right singular vector, in relative changes of the unknowns) with singular value
     s is determined to a relative 1-sigma of 1/s. A direction with 1/s > ``max_relative_std`` (or
-    s below 1e-10 s_max: no information at all) is weak; every unknown with a component above 0.3
+    s below 1e-10 s_max: no information at all) is weak; every unknown with a component above 0.1
     in a weak direction is flagged.
     """
     n = len(names)
@@ -187,9 +188,10 @@ def identifiability_words(names, singular_values, vt, *, max_relative_std: float
         rel = math.inf if s <= 1e-10 * smax else 1.0 / s
         if rel <= max_relative_std:
             continue
-        involved = [k for k in np.argsort(-np.abs(v)) if abs(v[k]) > 0.3]
+        involved = [k for k in range(n) if abs(v[k]) > 0.1]
+        v = v * (1.0 if v[involved[0]] >= 0 else -1.0)
         ok[involved] = False
-        combo = " ".join(f"{'+' if v[k] >= 0 else '-'} {abs(v[k]):.2f} d{names[k]}" for k in involved).lstrip("+ ")
+        combo = " ".join(f"{'+' if v[k] >= 0 else '-'} {abs(v[k]):.2f} d{names[k]}" for k in involved)[2:]
         how = "not at all" if math.isinf(rel) else f"only to {rel:.3g} (relative, 1 sigma)"
         if len(involved) == 1:
             words.append(f"the data do not determine {names[involved[0]]}: its relative change is known {how}")
