@@ -10,6 +10,8 @@ Sub-commands:
 * ``flexctrl modes [LINK.toml] [--n-modes N] [--out DIR]``: modal analysis of a link (the bundled
   laboratory link by default): a table of wave numbers and frequencies, and a plot of the modes.
 * ``flexctrl seed-figures [--out DIR] [--figures 2 3 ...]``: the seed's Figures 2-11 as PNG files.
+* ``flexctrl identify DATA [--design D.toml] [--out DIR]``: joint stiffness from measured frequencies
+  or a torque/encoder record (report, figures, updated design file).
 
 Exit codes: 0 success, 1 runtime failure, 2 invalid input (one line on stderr, no traceback).
 """
@@ -187,6 +189,19 @@ def _cmd_designs(args) -> int:
     return 0
 
 
+def _cmd_identify(args) -> int:
+    """``flexctrl identify DATA``: measured frequencies or a record -> identification report."""
+    from .identification.report import run_identify
+
+    summary = run_identify(args.data, args.out, design=args.design, resolution_hz=args.resolution)
+    if not args.quiet:
+        for name, v in summary["unknowns"].items():
+            lo, hi = v["interval"]
+            print(f"{name}: {v['estimate']:.6g} (95 % [{lo:.6g}, {hi:.6g}])")
+        print(f"wrote {Path(args.out) / 'report.md'}")
+    return 0
+
+
 def _parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="flexctrl", description=__doc__.split("\n\n")[0])
     sub = p.add_subparsers(dest="command", required=True, metavar="COMMAND")
@@ -223,6 +238,15 @@ def _parser() -> argparse.ArgumentParser:
     s.add_argument("--n-K", dest="n_K", type=int, default=400, help="K samples per curve (default 400)")
     s.add_argument("--quiet", action="store_true", help="print nothing on success")
     s.set_defaults(func=_cmd_seed_figures)
+    i = sub.add_parser("identify", help="identify joint stiffness from measured frequencies or a record",
+                       description="Measured natural frequencies (TOML/CSV) or a torque/encoder record (CSV) -> "
+                                   "estimates with 95 % intervals, report.md, figures and an updated design file.")
+    i.add_argument("data", help="frequency table (.toml/.csv) or record (.csv with t, tau1.., theta1..)")
+    i.add_argument("--design", default=None, help="design with the known parameters (default: the data's, else two_link)")
+    i.add_argument("--out", default="flexctrl-out", help="output folder (default: flexctrl-out)")
+    i.add_argument("--resolution", type=float, default=0.5, help="FRF resolution of a record [Hz] (default 0.5)")
+    i.add_argument("--quiet", action="store_true", help="print nothing on success")
+    i.set_defaults(func=_cmd_identify)
     return p
 
 
