@@ -17,7 +17,7 @@ IPOPT with a limited-memory Hessian was tried and stalled on this badly scaled p
     1/2 sum_k sum_c ((y_sim,c[k] - y_c[k]) / s_c)^2
 
 over log sigma and zeta (0 <= zeta < 1). The record must start at rest at the configuration; the
-first sample of every channel is taken as its rest value. After convergence the basis is moved to the
+outputs are taken as the model defines them (hub angles absolute, equal to the configuration at rest). After convergence the basis is moved to the
 estimate and the fit repeated until it no longer moves (as :func:`~.fit.identify_stiffness` does).
 Noise levels s_c are estimated from the residuals (so the fit weighs the channels by their own
 noise), and the covariance is the Gauss-Newton (J^T W J)^-1 with those levels.
@@ -59,7 +59,7 @@ class OutputErrorFit:
     outputs : tuple of str
     t : numpy.ndarray, shape (N,)
     simulated : numpy.ndarray, shape (N, n_y)
-        Model outputs at the estimate (deviation from the first sample added back).
+        Model outputs at the estimate [output units] (rest values added back).
     iterations : int
         Residual evaluations of the last pass.
     arm : Arm
@@ -203,7 +203,14 @@ def output_error_fit(arm: Arm, t, u, y, *, outputs, configuration=None, joints=N
     joints = tuple(range(1, arm.n_links + 1)) if joints is None else tuple(joints)
     damping_links = tuple(range(1, arm.n_links + 1)) if fit_damping else ()
     names = tuple(f"joint_stiffness{j}" for j in joints) + tuple(f"damping_ratio{i}" for i in damping_links)
-    y0 = y[0].copy()
+    from ..models.arm import arm_dynamics
+
+    dyn0 = arm_dynamics(arm, n_modes=n_modes)
+    x_rest = np.concatenate([configuration, np.zeros(2 * dyn0.n_q - arm.n_links)])
+    unknown_outputs = [o for o in outputs if o not in dyn0.output_names]
+    if unknown_outputs:
+        raise ParameterError(f"unknown output(s) {unknown_outputs}; the model's outputs are {list(dyn0.output_names)}")
+    y0 = np.asarray(dyn0.outputs(x_rest)).ravel()[[dyn0.output_names.index(o) for o in outputs]]
     Ym = (y - y0).T
     scale = np.maximum(np.std(Ym, axis=1), 1e-300)
     values = np.array([arm.links[j - 1].joint_stiffness for j in joints]

@@ -103,7 +103,11 @@ def _model_frf(arm, frequency_hz, outputs, n_modes):
     A, B, C = cm.ss.A, cm.ss.B[:, :1], cm.ss.C[rows]
     s = 2j * math.pi * np.asarray(frequency_hz)
     n = A.shape[0]
-    return np.array([(C @ np.linalg.solve(si * np.eye(n) - A, B)).ravel() for si in s])
+    out = np.full((s.size, len(rows)), np.nan + 0j)
+    for k, si in enumerate(s):
+        if si != 0:  # the rigid-body modes put poles at s = 0
+            out[k] = (C @ np.linalg.solve(si * np.eye(n) - A, B)).ravel()
+    return out
 
 
 def _record_report(rec: Record, design, resolution_hz, n_modes):
@@ -119,8 +123,16 @@ def _record_report(rec: Record, design, resolution_hz, n_modes):
           f"FRF from tau1 (H1, resolution {frf.resolution_hz:.3g} Hz, {frf.n_averages:.1f} averages).", "",
           "### Modal peaks (pole-pair fits of the FRF)", "", "| f [Hz] | std [Hz] | damping ratio | std |",
           "| --- | --- | --- | --- |"]
-    md += [f"| {f:.5g} | {sf:.2g} | {z:.4g} | {sz:.2g} |" for f, sf, z, sz in
-           zip(peaks.frequency_hz, peaks.frequency_std_hz, peaks.damping_ratio, peaks.damping_std)]
+    # a peak counts only when resolved: positive damping known to better than itself, and a
+    # half-power bandwidth 2 zeta f of at least two FRF bins (otherwise leakage and noise dominate)
+    ok = ((peaks.damping_ratio > 0) & (peaks.damping_std < peaks.damping_ratio)
+          & (2 * peaks.damping_ratio * peaks.frequency_hz >= 2 * frf.resolution_hz))
+    md += [f"| {f:.5g} | {sf:.2g} | {z:.4g} | {sz:.2g} |" for f, sf, z, sz, good in
+           zip(peaks.frequency_hz, peaks.frequency_std_hz, peaks.damping_ratio, peaks.damping_std, ok) if good]
+    if not np.all(ok):
+        md += ["", f"{int(np.sum(~ok))} candidate peak(s) not resolved at {frf.resolution_hz:.3g} Hz (damping not "
+               "positive and determined, or half-power bandwidth under two bins): the output-error fit below does "
+               "not need them."]
     md += ["", "### Output-error fit", "", "| unknown | estimate | std error | 95 % interval |",
            "| --- | --- | --- | --- |"]
     md += [f"| {n} | {v:.6g} | {e:.3g} | [{lo:.6g}, {hi:.6g}] |" for n, v, e, (lo, hi) in
@@ -134,7 +146,7 @@ def _record_report(rec: Record, design, resolution_hz, n_modes):
                                                     interval=[float(x) for x in iv])
                                             for n, v, e, iv in zip(fit.names, fit.estimate, fit.standard_error,
                                                                    fit.interval)},
-                   peaks_hz=[float(f) for f in peaks.frequency_hz], damping=[float(z) for z in peaks.damping_ratio])
+                   peaks_hz=[float(f) for f in peaks.frequency_hz[ok]], damping=[float(z) for z in peaks.damping_ratio[ok]])
     return md, stiff, figs, summary
 
 
