@@ -24,6 +24,7 @@ CASES = [
     pytest.param("04_controllers.py", ["response_pd.png", "response_pd_zvd.png", "response_lqi.png"], 300.0,
                  id="04_controllers"),
     pytest.param("05_stability_interval.py", ["spectral_radius.png"], 300.0, id="05_stability_interval"),
+    pytest.param("06_identify_stiffness.py", ["fit.png"], 300.0, id="06_identify_stiffness"),
 ]
 
 
