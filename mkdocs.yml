@@ -82,6 +82,7 @@ nav:
       - Simulate on a truth plant: howto/simulate.md
       - Run a robustness study: howto/robustness.md
       - Run a study on Dask: howto/dask.md
+      - Identify the joint stiffness: howto/identification.md
       - Use the command line: howto/cli.md
   - API reference:
       - Overview: api/index.md
@@ -119,6 +120,21 @@ nav:
           - flexctrl.robustness.sweeps: api/flexctrl.robustness.sweeps.md
           - flexctrl.robustness.results: api/flexctrl.robustness.results.md
           - flexctrl.robustness.plots: api/flexctrl.robustness.plots.md
+          - flexctrl.robustness.uncertainty: api/flexctrl.robustness.uncertainty.md
+      - Identification:
+          - flexctrl.identification: api/flexctrl.identification.md
+          - flexctrl.identification.frequencies: api/flexctrl.identification.frequencies.md
+          - flexctrl.identification.unknowns: api/flexctrl.identification.unknowns.md
+          - flexctrl.identification.link: api/flexctrl.identification.link.md
+          - flexctrl.identification.coupled: api/flexctrl.identification.coupled.md
+          - flexctrl.identification.model: api/flexctrl.identification.model.md
+          - flexctrl.identification.fit: api/flexctrl.identification.fit.md
+          - flexctrl.identification.results: api/flexctrl.identification.results.md
+          - flexctrl.identification.frf: api/flexctrl.identification.frf.md
+          - flexctrl.identification.output_error: api/flexctrl.identification.output_error.md
+          - flexctrl.identification.stability: api/flexctrl.identification.stability.md
+          - flexctrl.identification.data: api/flexctrl.identification.data.md
+          - flexctrl.identification.report: api/flexctrl.identification.report.md
       - Design files:
           - flexctrl.design: api/flexctrl.design.md
           - flexctrl.design.schema: api/flexctrl.design.schema.md

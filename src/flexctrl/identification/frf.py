@@ -17,7 +17,7 @@ pole pair and a residual constant,
 (a, b, c complex: the sampling's delay and the other modes' tails tilt the phase) by nonlinear
 least squares with its analytic Jacobian; the covariance of (omega, zeta) is (J^T W J)^-1. A Welch
 estimate is not H itself but H smoothed by the window's power kernel |W(nu)|^2 (for a white input,
-E[G_uy](f) = int |W(f - nu)|^2 H(nu) d nu G_uu): near a lightly damped resonance this leakage
+the expected G_uy at f is int |W(f - nu)|^2 H(nu) d nu times G_uu): near a lightly damped resonance this leakage
 widens the peak and biases the damping up by a few percent at a resolution of a quarter of the
 half-power bandwidth. The fit therefore matches the kernel-smoothed model sum_q c_q H(f + d_q) to
 the estimate (the Hann kernel sampled at 1/8 bin over +-4 bins), which removes that bias. In
