@@ -7,6 +7,7 @@ import math
 import numpy as np
 import pytest
 import scipy.linalg
+import scipy.optimize
 import scipy.stats
 from arms import two_link_arm
 
@@ -20,6 +21,7 @@ from flexctrl.identification.unknowns import arm_with, values_of
 from flexctrl.modal.frequency_equation import eq25
 from flexctrl.modal.roots import wave_numbers
 from flexctrl.models.linearize import coupled_model
+from flexctrl.models.lumping import lumped_tip_bodies
 from flexctrl.params import Arm, Link, Payload
 from flexctrl.robustness.uncertainty import Uncertainty
 
@@ -35,7 +37,6 @@ def _single_link(sigma=50.0, payload=Payload(mass=0.1, inertia=2e-4, offset=0.01
 def _clamped_frequency(arm, link, mode):
     """Independent forward model: roots of the literal eq. 25 by bisection on a fine grid, f = a^2/(2 pi tau)."""
     lk = arm.links[link - 1]
-    from flexctrl.models.lumping import lumped_tip_bodies
     tip = lumped_tip_bodies(arm)[link - 1]
     K = lk.joint_stiffness * lk.length / lk.flexural_rigidity
     L, G, m = tip.mass / (lk.linear_density * lk.length), tip.inertia / (lk.linear_density * lk.length**3), \
@@ -46,8 +47,6 @@ def _clamped_frequency(arm, link, mode):
     root = scipy.optimize.brentq(lambda x: float(eq25(x, K, L, G, m)), a[idx], a[idx + 1], xtol=1e-15)
     return root**2 / (2 * math.pi * lk.time_scale)
 
-
-import scipy.optimize  # noqa: E402
 
 
 @pytest.mark.parametrize("link, mode", [(1, 1), (1, 3), (2, 1), (2, 2)])
@@ -249,3 +248,28 @@ def test_coupled_identification_recovers_both_stiffnesses():
     assert ident.estimate == pytest.approx([150.0, 130.0], rel=1e-7)  # noise-free: the truth, same model
     assert ident.chi_square < 1e-10
     assert np.all(ident.interval[:, 0] < [150.0, 130.0]) and np.all([150.0, 130.0] < ident.interval[:, 1])
+
+
+def test_stable_over_agrees_with_the_spectral_radius_at_the_interval_ends():
+    from flexctrl.controllers.lqr import lqg, lqr_design
+    from flexctrl.identification.stability import stable_over
+    from flexctrl.robustness.interval import spectral_radius
+    from flexctrl.robustness.truth import TruthPlants
+
+    arm = two_link_arm(damping_ratio=0.01)
+    design = coupled_model(arm, [0.0, 0.0], n_modes=2)
+    lqi = lqg(lqr_design(design, {"theta1": 400.0, "theta2": 400.0, "tip_deflection1": 1e3, "tip_deflection2": 1e3},
+                         1.0, dt=0.002, integral=True, integral_weight=100.0),
+              sensors=["theta1", "theta2", "joint_deflection1", "joint_deflection2"])
+    plants = TruthPlants(arm, [0.0, 0.0], n_modes=3)
+    for sigma_true in (170.0, 112.0):  # the LQI loses stability near 119 N m/rad on joint 1
+        truth = arm_with(arm, ("joint_stiffness1",), [sigma_true])
+        meas = [MeasuredFrequency(frequency_hz=link_frequency(truth, 1, m)[0], std_hz=0.003 * link_frequency(truth, 1, m)[0],
+                                  mode=ClampedLinkMode(link=1, mode=m)) for m in (1, 2)]
+        ident = identify_stiffness(arm, meas, joints=1)
+        (verdict,) = stable_over(ident, lqi, arm, n_modes_truth=3, rtol=1e-4)
+        lo, hi = ident.interval[0]
+        rho = [spectral_radius(lqi, plants, {0: s}) for s in (lo, hi)]
+        assert verdict.stable == (max(rho) < 1.0), (sigma_true, ident.interval, rho, verdict.statement)
+        assert ("NOT stable" in verdict.statement) == (not verdict.stable)
+    assert not verdict.stable  # the soft case straddles the boundary
