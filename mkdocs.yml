@@ -84,6 +84,7 @@ nav:
       - Run a robustness study: howto/robustness.md
       - Run a study on Dask: howto/dask.md
       - Design for a stiffness range: howto/robust-design.md
+      - Identify the joint stiffness: howto/identification.md
       - Use the command line: howto/cli.md
   - API reference:
       - Overview: api/index.md
@@ -131,6 +132,20 @@ nav:
           - flexctrl.robustness.loop_analysis: api/flexctrl.robustness.loop_analysis.md
           - flexctrl.robustness.root_locus: api/flexctrl.robustness.root_locus.md
           - flexctrl.robustness.loop_plots: api/flexctrl.robustness.loop_plots.md
+      - Identification:
+          - flexctrl.identification: api/flexctrl.identification.md
+          - flexctrl.identification.frequencies: api/flexctrl.identification.frequencies.md
+          - flexctrl.identification.unknowns: api/flexctrl.identification.unknowns.md
+          - flexctrl.identification.link: api/flexctrl.identification.link.md
+          - flexctrl.identification.coupled: api/flexctrl.identification.coupled.md
+          - flexctrl.identification.model: api/flexctrl.identification.model.md
+          - flexctrl.identification.fit: api/flexctrl.identification.fit.md
+          - flexctrl.identification.results: api/flexctrl.identification.results.md
+          - flexctrl.identification.frf: api/flexctrl.identification.frf.md
+          - flexctrl.identification.output_error: api/flexctrl.identification.output_error.md
+          - flexctrl.identification.stability: api/flexctrl.identification.stability.md
+          - flexctrl.identification.data: api/flexctrl.identification.data.md
+          - flexctrl.identification.report: api/flexctrl.identification.report.md
       - Design files:
           - flexctrl.design: api/flexctrl.design.md
           - flexctrl.design.schema: api/flexctrl.design.schema.md
