@@ -74,6 +74,8 @@ CONTRACT_NAMES = {
     "metrics": "flexctrl.performance", "loop_analysis": "flexctrl.robustness.loop_analysis",
     "robust_tune": "flexctrl.robustness.tuning", "worst_case": "flexctrl.robustness.uncertain_analysis",
     "robust_stability_margin": "flexctrl.robustness.uncertain_analysis", "Uncertainty": "flexctrl.robustness.uncertainty",
+    "identify_stiffness": "flexctrl.identification.fit", "frequency_response_estimate": "flexctrl.identification.frf",
+    "modal_peaks": "flexctrl.identification.frf",
 }
 
 

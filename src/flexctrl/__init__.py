@@ -50,6 +50,12 @@ __getattr__, __dir__, _lazy_names = attach(__name__, {
     "robustness.tuning": ("robust_tune", "RobustTuning", "TuningConstraints"),
     "robustness.structures": ("PDStructure", "LQRStructure", "LQGStructure"),
     "controllers.hinf": ("hinf_design", "HinfDesign"),
+    "identification.frequencies": ("MeasuredFrequency", "ClampedLinkMode", "CoupledArmMode"),
+    "identification.fit": ("identify_stiffness",),
+    "identification.results": ("Identification",),
+    "identification.frf": ("frequency_response_estimate", "modal_peaks"),
+    "identification.output_error": ("output_error_fit",),
+    "identification.stability": ("stable_over",),
     "design": ("Design", "load_design"),
     "design.validation": ("validate_design",),
     "report": ("run_design",),
@@ -85,3 +91,9 @@ if TYPE_CHECKING:  # static analysers and IDEs see the names eagerly
     from .robustness.structures import LQGStructure, LQRStructure, PDStructure
     from .controllers.hinf import HinfDesign, hinf_design
     from .design.validation import validate_design
+    from .identification.fit import identify_stiffness
+    from .identification.frequencies import ClampedLinkMode, CoupledArmMode, MeasuredFrequency
+    from .identification.frf import frequency_response_estimate, modal_peaks
+    from .identification.output_error import output_error_fit
+    from .identification.results import Identification
+    from .identification.stability import stable_over
