@@ -13,6 +13,7 @@ from flexctrl.cli import main
 from flexctrl.errors import ParameterError
 from flexctrl.identification.frf import frequency_response_estimate, modal_peaks
 from flexctrl.identification.output_error import output_error_fit
+from flexctrl.robustness.truth import with_joint_stiffness
 from flexctrl.identification.unknowns import arm_with
 from flexctrl.robustness.truth import TruthPlants
 
@@ -113,3 +114,43 @@ def test_cli_bad_data_exits_2_and_writes_nothing(tmp_path, capsys, name, content
     assert _cli(["identify", data, "--out", out]) == 2
     assert reason in capsys.readouterr().err
     assert not out.exists()
+
+
+def test_identify_says_whether_each_design_controller_is_stable_over_the_identified_interval(tmp_path):
+    """The verdicts of the report agree with the spectral radius of each loop at the interval's ends,
+    computed here from the truth plants and the closed-loop matrix (no stability_interval)."""
+    import json as _json
+
+    from flexctrl.design import load_design
+    from flexctrl.identification.report import run_identify
+    from flexctrl.identification.stability import stable_over
+    from flexctrl.models.linearize import coupled_model
+    from flexctrl.report import build_controller
+    from flexctrl.robustness.closed_loop import closed_loop
+
+    data = Path(__file__).resolve().parents[1] / "examples" / "data" / "two_link_frequencies.toml"
+    summary = run_identify(data, tmp_path / "out", design="two_link")
+    verdicts = summary["controllers_over_identified_interval"]
+    assert {v["controller"] for v in verdicts} == {"PD", "LQI", "MPC"}  # shaped entries share a loop
+    report = (tmp_path / "out" / "report.md").read_text()
+    assert "the feedback loop of PD" in report
+    d = load_design(Path(__file__).resolve().parents[1] / "designs" / "two_link.toml")
+    model = coupled_model(d.arm, d.configuration, n_modes=d.design_modes, lumping=d.lumping)
+    spec = next(s for s in d.controllers if s.name == "LQI")
+    lqi = build_controller(spec, model, 2, d.torque_limit)
+    v = next(v for v in verdicts if v["controller"] == "LQI" and v["joint"] == 1)
+    for sigma in v["identified"]:
+        arm = with_joint_stiffness(d.arm, {0: sigma})
+        truth = coupled_model(arm, d.configuration, n_modes=d.truth_modes, lumping=d.lumping)
+        assert max(abs(closed_loop(lqi, truth).poles())) < 1  # boundary near 112 N m/rad, below the interval
+    assert v["stable"] is True
+    _json.dumps(verdicts)
+    # the mapping form gives the same verdict, and an interval reaching below the boundary is not stable
+    same = stable_over({1: tuple(v["identified"])}, lqi, d.arm, n_modes_truth=d.truth_modes,
+                       configuration=d.configuration)
+    assert same[0].stable
+    soft = coupled_model(with_joint_stiffness(d.arm, {0: 60.0}), d.configuration, n_modes=d.truth_modes,
+                         lumping=d.lumping)
+    assert max(abs(closed_loop(lqi, soft).poles())) > 1  # so an interval reaching 60 N m/rad is not stable
+    low = stable_over({1: (60.0, 170.0)}, lqi, d.arm, n_modes_truth=d.truth_modes, configuration=d.configuration)
+    assert not low[0].stable and "NOT stable" in low[0].statement

@@ -150,6 +150,39 @@ def _record_report(rec: Record, design, resolution_hz, n_modes):
     return md, stiff, figs, summary
 
 
+def _stability_section(dsg, intervals: dict) -> tuple[list[str], list[dict]]:
+    """Whether each linear feedback loop of the design is stable over the identified 95 % intervals."""
+    from ..report import build_controller
+    from ..models.linearize import coupled_model
+    from .stability import stable_over
+
+    model = coupled_model(dsg.arm, dsg.configuration, n_modes=dsg.design_modes, lumping=dsg.lumping)
+    md = ["## The design's controllers over the identified interval", "",
+          "Each feedback loop of the design file, designed at its nominal stiffness, closed on truth plants "
+          f"({list(dsg.truth_modes)} modes per link) across the identified 95 % interval of each joint (others "
+          "at their design values; the exact stability interval, `flexctrl.stable_over`):", ""]
+    verdicts, loops = [], {}
+    for spec in dsg.controllers:
+        if spec.type == "nmpc":
+            md.append(f"- {spec.name}: not analysed (a nonlinear MPC has no linear loop)")
+            continue
+        # a shaper filters the reference and leaves the feedback loop (and its stability) unchanged
+        law = json.dumps([spec.type, spec.dt, spec.delay, {k: v for k, v in spec.options.items()
+                                                           if not k.startswith("shaper")}], sort_keys=True, default=str)
+        if law in loops:
+            md.append(f"- {spec.name}: the feedback loop of {loops[law]} (its shaper filters the reference only)")
+            continue
+        loops[law] = spec.name
+        ctl = build_controller(spec, model, dsg.arm.n_links, dsg.torque_limit)
+        ctl = ctl.unconstrained_controller() if spec.type == "mpc" else ctl
+        for v in stable_over(intervals, ctl, dsg.arm, n_modes_truth=dsg.truth_modes,
+                             configuration=dsg.configuration, lumping=dsg.lumping, delay=spec.delay):
+            md.append(f"- {spec.name}: {v.statement}")
+            verdicts.append(dict(controller=spec.name, joint=v.joint, identified=list(v.identified),
+                                 stable=v.stable, statement=v.statement))
+    return md + [""], verdicts
+
+
 def run_identify(data_path, out, *, design=None, resolution_hz: float = 0.5, quiet: bool = True) -> dict:
     """Identify from ``data_path`` and write the report to folder ``out``; returns the JSON summary.
 
@@ -195,6 +228,10 @@ def run_identify(data_path, out, *, design=None, resolution_hz: float = 0.5, qui
         summary = dict(kind="frequencies", **ident.as_dict())
     new_design = updated_design_text(text, {j: v for j, (v, _) in stiff.items()},
                                      {j: iv for j, (_, iv) in stiff.items()}) if stiff else None
+    if stiff and dsg.controllers:
+        part, verdicts = _stability_section(dsg, {j: iv for j, (_, iv) in stiff.items()})
+        md += part
+        summary["controllers_over_identified_interval"] = verdicts
     pngs = {name: png_bytes(fig, dpi=110) for name, fig in figs.items()}
     out = Path(out)
     for name, data_png in pngs.items():

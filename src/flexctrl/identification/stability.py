@@ -39,8 +39,8 @@ class IdentifiedStability:
     statement: str
 
 
-def stable_over(identification: Identification, controller, arm, *, n_modes_truth, configuration=None,
-                rtol: float = 1e-4, lumping=None) -> tuple[IdentifiedStability, ...]:
+def stable_over(identification, controller, arm, *, n_modes_truth, configuration=None,
+                rtol: float = 1e-4, lumping=None, delay: int = 0) -> tuple[IdentifiedStability, ...]:
     """For every identified joint stiffness: is ``controller`` stable over its 95 % interval?
 
     Uses :func:`flexctrl.robustness.interval.stability_interval` (truth plants with
@@ -49,7 +49,9 @@ def stable_over(identification: Identification, controller, arm, *, n_modes_trut
 
     Parameters
     ----------
-    identification : Identification
+    identification : Identification or mapping
+        An :class:`Identification`, or ``{joint (1-based): (low, high)}`` identified intervals
+        [N m/rad] (e.g. from an output-error fit of a record).
     controller : LinearController
     arm : Arm
         The design arm.
@@ -59,20 +61,16 @@ def stable_over(identification: Identification, controller, arm, *, n_modes_trut
     rtol : float
         Relative width of the stability interval's end brackets.
     lumping : LumpingPolicy, optional
+    delay : int
+        Samples of computation delay of the loop (as :func:`~flexctrl.robustness.interval.stability_interval`).
 
     Returns
     -------
     tuple of IdentifiedStability
         One per identified ``joint_stiffness<j>``.
     """
-    if not isinstance(identification, Identification):
-        raise ParameterError(f"identification must be an Identification, got {type(identification).__name__}")
     out = []
-    for k, name in enumerate(identification.names):
-        kind, j = _parse(name, arm)
-        if kind != "joint_stiffness":
-            continue
-        lo, hi = (float(v) for v in identification.interval[k])
+    for j, (lo, hi) in _joint_intervals(identification, arm):
         if not (math.isfinite(lo) and math.isfinite(hi)):
             out.append(IdentifiedStability(joint=j + 1, identified=(lo, hi), stability=None, stable=False,
                                            statement=f"joint {j + 1}: the identified interval is not finite; "
@@ -82,7 +80,8 @@ def stable_over(identification: Identification, controller, arm, *, n_modes_trut
         search = (min(1e-3, 0.5 * lo / s0), max(1e3, 2.0 * hi / s0))
         try:
             si = stability_interval(controller, arm, joint=j, n_modes_truth=n_modes_truth,
-                                    configuration=configuration, search_range=search, rtol=rtol, lumping=lumping)
+                                    configuration=configuration, search_range=search, rtol=rtol, lumping=lumping,
+                                    delay=delay)
         except ParameterError as exc:
             if "unstable at the nominal" not in str(exc):
                 raise
@@ -100,3 +99,24 @@ def stable_over(identification: Identification, controller, arm, *, n_modes_trut
             statement=f"joint {j + 1}: {verdict} the identified 95 % interval [{lo:.4g}, {hi:.4g}] N m/rad "
                       f"(stable for {rng} N m/rad, others at design)"))
     return tuple(out)
+
+
+def _joint_intervals(identification, arm) -> list[tuple[int, tuple[float, float]]]:
+    """[(0-based joint, (low, high))] of the identified joint stiffnesses."""
+    if isinstance(identification, Identification):
+        out = []
+        for k, name in enumerate(identification.names):
+            kind, j = _parse(name, arm)
+            if kind == "joint_stiffness":
+                out.append((j, tuple(float(v) for v in identification.interval[k])))
+        return out
+    if isinstance(identification, dict):
+        out = []
+        for joint, rng in identification.items():
+            if isinstance(joint, bool) or not isinstance(joint, int) or not 1 <= joint <= arm.n_links:
+                raise ParameterError(f"identified intervals are keyed by 1-based joint 1..{arm.n_links}, got {joint!r}")
+            lo, hi = (float(v) for v in rng)
+            out.append((joint - 1, (lo, hi)))
+        return out
+    raise ParameterError("identification must be an Identification or {joint (1-based): (low, high)}, "
+                         f"got {type(identification).__name__}")
