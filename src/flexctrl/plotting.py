@@ -8,7 +8,7 @@ from matplotlib.figure import Figure
 from .modal.shapes import ModeShapes
 from .seed import SeedFigure
 
-__all__ = ["plot_seed_figure", "plot_mode_shapes"]
+__all__ = ["plot_seed_figure", "plot_mode_shapes", "plot_response", "plot_comparison", "output_label"]
 
 _SYMBOL = {"Lambda": r"\Lambda", "Gamma": r"\Gamma", "mu": r"\mu"}
 
@@ -48,8 +48,35 @@ def plot_mode_shapes(modes: ModeShapes, *, n_points: int = 401, length: float | 
     return fig
 
 
+_STYLES = ("-", "--", "-.", ":")
+
+
+def output_label(name: str) -> tuple[str, float]:
+    """A reader's label (with unit) of a plant output and the factor to plot it in that unit.
+
+    ``tip_deflection2`` -> ("link 2 tip deflection [mm]", 1e3); ``theta1`` -> ("joint 1 angle
+    theta_1 [rad]", 1); names without a known pattern are returned as they are.
+    """
+    import re
+
+    m = re.fullmatch(r"([a-z_]+?)(\d+)", name)
+    if m:
+        kind, k = m.group(1), m.group(2)
+        table = {"tip_deflection": (f"link {k} tip deflection [mm]", 1e3),
+                 "theta": (f"joint {k} angle theta_{k} [rad]", 1.0),
+                 "theta_dot": (f"joint {k} rate [rad/s]", 1.0),
+                 "joint_deflection": (f"joint {k} spring deflection [mrad]", 1e3),
+                 "base_curvature": (f"link {k} base curvature [1/m]", 1.0)}
+        if kind.rstrip("_") in table:
+            return table[kind.rstrip("_")]
+    return {"ee_x": ("end effector x [m]", 1.0), "ee_y": ("end effector y [m]", 1.0)}.get(name, (name, 1.0))
+
+
 def plot_response(result, *, title: str = "") -> Figure:
     """Joint angles against their reference, tip deflections and torques of one closed-loop run.
+
+    Joints and links are labelled 1-based; torque limits are dotted lines in each joint's colour,
+    labelled with their value.
 
     Parameters
     ----------
@@ -60,41 +87,57 @@ def plot_response(result, *, title: str = "") -> Figure:
     n = result.reference.shape[1]
     fig = Figure(figsize=(7.0, 7.0), layout="constrained")
     ax1, ax2, ax3 = fig.subplots(3, 1, sharex=True)
+    limits = None if result.torque_limit is None else np.broadcast_to(np.asarray(result.torque_limit, float), (n,))
     for i in range(n):
-        line, = ax1.plot(result.t, result.output(f"theta{i + 1}"), label=rf"$\theta_{i + 1}$")
+        line, = ax1.plot(result.t, result.output(f"theta{i + 1}"), label=rf"joint {i + 1}, $\theta_{i + 1}$")
         ax1.plot(result.t, result.reference[:, i], ls="--", color=line.get_color(), lw=0.8)
         name = f"tip_deflection{i + 1}"
         if name in result.output_names:
             ax2.plot(result.t, 1e3 * result.output(name), label=f"link {i + 1}")
-        ax3.step(result.t[:-1], result.u[:, i], where="post", label=rf"$\tau_{i + 1}$")
-    if result.torque_limit is not None:
-        for lim in np.unique(result.torque_limit):
-            ax3.axhline(lim, color="k", lw=0.6, ls=":")
-            ax3.axhline(-lim, color="k", lw=0.6, ls=":")
+        step, = ax3.step(result.t[:-1], result.u[:, i], where="post", label=rf"joint {i + 1}, $\tau_{i + 1}$")
+        if limits is not None and np.isfinite(limits[i]):
+            ax3.axhline(limits[i], color=step.get_color(), lw=0.8, ls=":",
+                        label=f"joint {i + 1} limit +/-{limits[i]:g} N m")
+            ax3.axhline(-limits[i], color=step.get_color(), lw=0.8, ls=":")
     ax1.set_ylabel("joint angle [rad]\n(dashed: reference)")
     ax2.set_ylabel("tip deflection [mm]")
     ax3.set_ylabel("torque [N m]")
     ax3.set_xlabel("t [s]")
     for ax in (ax1, ax2, ax3):
         ax.grid(True, alpha=0.3)
-        ax.legend(fontsize=8, loc="best")
+        ax.legend(fontsize=7, loc="best")
     if title:
         fig.suptitle(title, fontsize=10)
     return fig
 
 
-def plot_comparison(results: dict, *, output: str = "tip_deflection2") -> Figure:
-    """One output of several runs on one axis (e.g. controllers compared on the same manoeuvre)."""
-    fig = Figure(figsize=(7.0, 3.5), layout="constrained")
-    ax = fig.add_subplot()
-    for name, res in results.items():
-        y = res.output(output)
-        scale, unit = (1e3, "mm") if output.startswith("tip_deflection") else (1.0, "")
-        ax.plot(res.t, scale * y, label=name)
-    ax.set_xlabel("t [s]")
-    ax.set_ylabel(f"{output} [{unit}]" if unit else output)
-    ax.grid(True, alpha=0.3)
-    ax.legend(fontsize=8)
+def plot_comparison(results: dict, *, output: str | None = None, title: str | None = None) -> Figure:
+    """Several runs on one figure (e.g. controllers compared on the same manoeuvre).
+
+    One panel per output: ``output`` alone, or (default) every link's tip deflection the runs
+    share. Each run has its own colour and line style (cycling solid, dashed, dash-dot, dotted),
+    so runs whose curves coincide stay distinguishable; runs of different length (a shaper adds
+    its delay) all show in full.
+    """
+    if not isinstance(results, dict) or not results:
+        from .errors import ParameterError
+
+        raise ParameterError("results must be a non-empty dict {label: SimulationResult}")
+    first = next(iter(results.values()))
+    outputs = [output] if output else [k for k in first.output_names if k.startswith("tip_deflection")] or \
+        [first.output_names[0]]
+    fig = Figure(figsize=(7.5, 2.4 * len(outputs) + 0.9), layout="constrained")
+    axes = fig.subplots(len(outputs), 1, sharex=True, squeeze=False)[:, 0]
+    for ax, name in zip(axes, outputs):
+        label, scale = output_label(name)
+        for k, (run, res) in enumerate(results.items()):
+            ax.plot(res.t, scale * res.output(name), color=f"C{k % 10}", ls=_STYLES[k % len(_STYLES)],
+                    lw=1.8 if k % len(_STYLES) == 0 else 1.4, label=run)
+        ax.set_ylabel(label, fontsize=9)
+        ax.grid(True, alpha=0.3)
+    axes[0].legend(fontsize=8, loc="upper right", ncol=min(len(results), 3))
+    axes[-1].set_xlabel("t [s]")
+    fig.suptitle(title or "Runs compared: " + ", ".join(output_label(o)[0] for o in outputs), fontsize=10)
     return fig
 
 

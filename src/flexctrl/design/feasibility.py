@@ -25,6 +25,7 @@ import warnings
 
 import numpy as np
 
+from ..errors import ParameterError
 from .schema import Problem
 
 __all__ = ["check_scales", "check_feasibility", "RATIO_LIMIT", "GROUP_LIMIT",
@@ -219,7 +220,7 @@ def check_feasibility(design) -> list[Problem]:
     from ..controllers.lqr import lqr_design
     from ..controllers.shaping import input_shaper
     from ..models.linearize import coupled_model
-    from ..report import build_controller
+    from .builders import build_controller, explicit_shaper_modes
     from ..robustness.closed_loop import closed_loop, closed_loop_modes
 
     out: list[Problem] = []
@@ -267,13 +268,21 @@ def check_feasibility(design) -> list[Problem]:
             if o.get("shaper", "none") == "none":
                 continue
             try:
-                wn, zeta = closed_loop_modes(ctl, dm)
+                wn, zeta = closed_loop_modes(ctl, dm, delay=spec.delay)
             except Exception as exc:  # noqa: BLE001
                 out.append(Problem(f"{p}.shaper", f"the closed-loop modes of {spec.name!r} cannot be computed "
                                                   f"({_one_line(exc)})"))
                 continue
-            sel = zeta < o["shaper_max_damping"]
-            if not np.any(sel):
+            modes = o.get("shaper_modes", "residual")
+            if modes == "residual":  # the run picks among these; the shaper of all of them bounds the design
+                sel = zeta < o["shaper_max_damping"]
+            else:
+                try:
+                    sel = explicit_shaper_modes(modes, wn, zeta, where=f"{p}.shaper_modes")
+                except ParameterError as exc:
+                    out.append(Problem(f"{p}.shaper_modes", str(exc).split(": ", 1)[1]))
+                    continue
+            if modes == "residual" and not np.any(sel):
                 lightest = f"; the lightest has damping ratio {float(np.min(zeta)):.3g}" if zeta.size else \
                     "; the closed loop has no oscillatory mode"
                 out.append(Problem(f"{p}.shaper_max_damping", f"no closed-loop mode of {spec.name!r} is lighter than "

@@ -304,6 +304,9 @@ def _build(data: dict, source: str, problems: list[Problem]) -> Design | None:
                 c.setdefault(key, True)
         if t in ("mpc", "nmpc") and c.get("shaper", "none") != "none":
             problems.append(Problem(f"{p}.shaper", "shapers apply to linear controllers (pd, lqg, lqi) only"))
+        if "shaper_modes" in c and c.get("shaper", "none") == "none":
+            problems.append(Problem(f"{p}.shaper_modes", "applies only with a shaper; set shaper (e.g. \"zv\") or "
+                                                          "remove the key"))
         if t in ("mpc", "nmpc") and limit is None:
             problems.append(Problem("maneuver.torque_limit", f"required by {p} (type {t!r}): MPC needs torque limits"))
         if len({cc["name"] for cc in data["controllers"]}) != len(data["controllers"]) and i == 0:

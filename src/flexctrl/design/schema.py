@@ -22,8 +22,8 @@ SCHEMA_VERSION = 1
 
 @dataclass(frozen=True)
 class Field:
-    """A leaf key: ``kind`` in {"float", "int", "bool", "str", "floats", "float_or_floats",
-    "int_or_ints", "table"}; bounds apply to every number; ``choices`` to strings."""
+    """A leaf key: ``kind`` in {"float", "int", "bool", "str", "strs", "floats", "float_or_floats",
+    "int_or_ints", "str_or_ints", "table"}; bounds apply to every number; ``choices`` to strings."""
 
     kind: str
     doc: str
@@ -128,6 +128,12 @@ SCHEMA = Section("A flexctrl design.", {
                         default="none", choices=("none", "zv", "zvd", "zvdd", "ei", "ei2", "ei3")),
         "shaper_max_damping": Field("float", "shape only closed-loop modes with damping ratio below this", "-",
                                     default=0.3, **_POS),
+        "shaper_modes": Field("str_or_ints", "closed-loop modes the shaper targets: \"residual\" (the default: "
+                              "those of the modes lighter than shaper_max_damping that carry the residual vibration "
+                              "of the unshaped run on the truth plant, found from its spectrum), or a list of "
+                              "1-based closed-loop mode numbers in ascending frequency, as the report's shaper table "
+                              "numbers them (shaper_max_damping then does not apply)", choices=("residual",),
+                              minimum=1),
     })),
     "maneuver": Section("The rest-to-rest move every controller performs.", {
         "start": Field("floats", f"initial joint angles, within +/-{ANGLE_LIMIT:g}", "rad", required=True, **_ANGLE),
@@ -222,6 +228,17 @@ def _check_field(path, v, f: Field, out: list):
     elif k == "strs":
         if not (isinstance(v, list) and all(isinstance(s, str) for s in v) and v):
             out.append(Problem(path, f"expected a non-empty list of strings, got {_show(v)}"))
+    elif k == "str_or_ints":
+        if isinstance(v, str):
+            _check_field(path, v, Field("str", f.doc, choices=f.choices), out)
+        elif isinstance(v, list) and v:
+            for i, w in enumerate(v):
+                _check_number(f"{path}[{i}]", w, f, True, out)
+            if len(set(map(repr, v))) != len(v):
+                out.append(Problem(path, f"expected distinct mode numbers, got {_show(v)}"))
+        else:
+            out.append(Problem(path, f"expected one of {list(f.choices or ())} or a non-empty list of integers, got "
+                                     f"{_show(v)}"))
     elif k == "table":
         if not isinstance(v, dict):
             out.append(Problem(path, f"expected a table {{name = value, ...}}, got {_show(v)}"))

@@ -19,11 +19,11 @@ from ..errors import ParameterError
 from .results import SweepResult
 
 __all__ = ["plot_metrics", "plot_stability_map", "plot_monte_carlo", "plot_controller_comparison",
-           "plot_shaper_residual"]
+           "plot_shaper_residual", "stiffness_axis", "COMPARABLE"]
 
 _LABELS = {
     "spectral_radius": "spectral radius [-]",
-    "spectral_abscissa": "spectral abscissa [1/s]",
+    "spectral_abscissa": "spectral abscissa max Re s [1/s]",
     "least_damping": "least damping ratio [-]",
     "ee_error": "end-effector error [m]",
 }
@@ -32,11 +32,20 @@ _LABELS = {
 def _label(name: str) -> str:
     if name in _LABELS:
         return _LABELS[name]
-    for prefix, unit in (("settling_time", "[s]"), ("overshoot", "[%]"), ("residual_vibration_peak", "[m]"),
-                         ("peak_torque", "[N m]"), ("gain_margin_db", "[dB]"),
-                         ("phase_margin_deg", "[deg]"), ("disk_margin", "[-]"), ("sigma", "[N m/rad]")):
+    import re
+
+    m = re.fullmatch(r"sigma(\d+)", name)
+    if m:
+        return f"joint {m.group(1)} stiffness sigma_{m.group(1)} [N m/rad]"
+    words = {"settling_time": ("settling time, joint", "[s]"), "overshoot": ("overshoot, joint", "[%]"),
+             "residual_vibration_peak": ("residual vibration peak, link", "[m]"),
+             "residual_vibration_rms": ("residual vibration RMS, link", "[m]"),
+             "peak_torque": ("peak torque, joint", "[N m]"), "gain_margin_db": ("gain margin, joint", "[dB]"),
+             "phase_margin_deg": ("phase margin, joint", "[deg]"), "disk_margin": ("disk margin", "[-]")}
+    for prefix, (text, unit) in words.items():
         if name.startswith(prefix):
-            return f"{name} {unit}"
+            rest = name[len(prefix):]
+            return f"{text} {rest} {unit}" if rest.isdigit() else f"{text.split(',')[0]} {unit}"
     return name
 
 
@@ -126,7 +135,8 @@ def plot_metrics(result: SweepResult, metrics=None, *, title: str | None = None)
         ax.set_ylabel(_label(m), fontsize=8)
         ax.grid(True, which="both", alpha=0.3)
     axes[0].legend(fontsize=7, loc="best")
-    axes[-1].set_xlabel(f"joint {result.joints[0] + 1} stiffness sigma [N m/rad]")
+    for ax in axes:
+        stiffness_axis(ax, result.joints[0], label=ax is axes[-1])
     fig.suptitle(title or f"{result.controller_name}: robustness against joint {result.joints[0] + 1} stiffness",
                  fontsize=10)
     return fig
@@ -220,55 +230,102 @@ def plot_monte_carlo(result: SweepResult, metrics=None, *, percentiles=(5.0, 50.
     return fig
 
 
-def plot_controller_comparison(results: dict, metric: str = "least_damping", *, title: str | None = None) -> Figure:
-    """One metric of several controllers' 1-D sweeps (same joint) on one figure.
+_MARKERS = ("o", "s", "^", "D", "v", "P", "X", "<", ">")
+#: metrics that do not depend on the sample time (comparable across controllers of different dt)
+COMPARABLE = ("least_damping", "spectral_abscissa")
+_TITLES = {"least_damping": "least damping ratio", "spectral_abscissa": "spectral abscissa (slowest decay rate)"}
 
-    Each controller's curve is drawn where its loop is stable, its stability boundaries as
-    vertical lines of its colour; the top panel shows the stable stiffness intervals as bars.
+
+def stiffness_axis(ax, joint: int, *, label: bool = True) -> None:
+    """Log stiffness axis with plain 1-2-5 tick labels (no colliding "3x10^2 4x10^2" minor labels)."""
+    from matplotlib.ticker import FuncFormatter, LogLocator, NullFormatter
+
+    ax.set_xscale("log")
+    ax.xaxis.set_major_locator(LogLocator(base=10, subs=(1.0, 2.0, 5.0)))
+    ax.xaxis.set_major_formatter(FuncFormatter(lambda v, _: f"{v:g}"))
+    ax.xaxis.set_minor_formatter(NullFormatter())
+    if label:
+        ax.set_xlabel(f"joint {joint + 1} stiffness sigma_{joint + 1} [N m/rad]")
+
+
+def plot_controller_comparison(results: dict, metric=None, *, title: str | None = None) -> Figure:
+    """Several controllers' 1-D sweeps (same joint) compared on sample-time-independent measures.
+
+    Top panel: each controller's stable samples (filled markers) and unstable samples (red
+    crosses) on its own lane, its exact stable interval (``result.interval``) as a bar. Below, one
+    panel per metric of :data:`COMPARABLE` (default both: the least damping ratio and the spectral
+    abscissa of the continuous-equivalent poles s = ln z / dt): stable samples joined by a line,
+    unstable ones as red-edged crosses, each controller with its own marker, so overlapping
+    curves stay distinguishable. The spectral radius is refused: it depends on the sample time,
+    and controllers of different dt cannot be compared on it.
 
     Parameters
     ----------
     results : dict of {str: SweepResult}
         Label -> 1-D sweep, all over the same joint.
+    metric : str or sequence of str, optional
+        Columns of :data:`COMPARABLE` to plot (one panel each); default both.
     """
+    metrics = list(COMPARABLE) if metric is None else ([metric] if isinstance(metric, str) else list(metric))
+    bad = [m for m in metrics if m not in COMPARABLE]
+    if bad:
+        raise ParameterError(f"metric {bad[0]!r} cannot compare controllers: only sample-time-independent measures "
+                             f"{list(COMPARABLE)} can (the spectral radius of loops sampled at different dt is not "
+                             "comparable)")
     if not isinstance(results, dict) or not results:
         raise ParameterError("results must be a non-empty dict {label: SweepResult of a 1-D sweep}")
     joints = set()
     for label, r in results.items():
         _check(r, ("1d",), "plot_controller_comparison")
-        if metric not in r.column_names:
-            raise ParameterError(f"sweep {label!r} has no column {metric!r}")
+        for m in metrics:
+            if m not in r.column_names:
+                raise ParameterError(f"sweep {label!r} has no column {m!r}")
         joints.add(r.joints[0])
     if len(joints) != 1:
         raise ParameterError(f"all sweeps must be over the same joint, got joints {sorted(joints)}")
-    fig = Figure(figsize=(6.4, 5.0), layout="constrained")
-    top, ax = fig.subplots(2, 1, sharex=True, height_ratios=[1, 3])
+    j = next(iter(joints))
+    fig = Figure(figsize=(7.2, 2.0 + 2.6 * len(metrics)), layout="constrained")
+    axes = fig.subplots(1 + len(metrics), 1, sharex=True, height_ratios=[0.5 + 0.35 * len(results)] +
+                        [3] * len(metrics))
+    top = axes[0]
+    unstable_label = "unstable sample"
     for k, (label, r) in enumerate(results.items()):
-        col = f"C{k}"
-        x, v, st = r.stiffness[:, 0], r.column(metric), r.stable
-        ax.semilogx(x, np.where(st, v, np.nan), "-", color=col, lw=1.4, label=label)
-        ax.semilogx(x[~st], v[~st], "x", color=col, ms=3, alpha=0.5)
+        col, mk = f"C{k % 10}", _MARKERS[k % len(_MARKERS)]
+        x, st = r.stiffness[:, 0], r.stable
         iv = r.interval
-        lo = iv.lower if (iv is not None and iv.lower is not None) else x[0]
-        hi = iv.upper if (iv is not None and iv.upper is not None) else x[-1]
         if iv is not None:
-            top.semilogx([lo, hi], [k, k], "-", color=col, lw=6, solid_capstyle="butt")
-            for end in (iv.lower, iv.upper):
-                if end is not None:
-                    ax.axvline(end, color=col, lw=0.9, ls="-.")
-        else:
-            top.semilogx(x[st], np.full(int(st.sum()), k), "|", color=col)
+            lo = iv.lower if iv.lower is not None else x[0]
+            hi = iv.upper if iv.upper is not None else x[-1]
+            top.plot([lo, hi], [k, k], "-", color=col, lw=7, alpha=0.35, solid_capstyle="butt")
+        top.plot(x[st], np.full(int(st.sum()), k), mk, color=col, ms=4, ls="none")
+        if (~st).any():
+            top.plot(x[~st], np.full(int((~st).sum()), k), "x", color="C3", ms=6, mew=1.5, ls="none",
+                     label=unstable_label)
+            unstable_label = None
+        for ax, m in zip(axes[1:], metrics):
+            v = r.column(m)
+            ax.plot(x, np.where(st, v, np.nan), "-", color=col, lw=1.3, marker=mk, ms=4, mfc="none", label=label)
+            if (~st).any():
+                ax.plot(x[~st], v[~st], "x", color=col, ms=7, mew=1.8, ls="none")
     s0 = next(iter(results.values())).nominal[0]
-    for a in (top, ax):
-        a.axvline(s0, color="k", ls="--", lw=1)
-        a.grid(True, which="both", alpha=0.3)
-    top.set_yticks(range(len(results)), list(results), fontsize=7)
+    for ax in axes:
+        ax.axvline(s0, color="k", ls="--", lw=1)
+        ax.grid(True, which="major", alpha=0.3)
+        stiffness_axis(ax, j, label=ax is axes[-1])
+    top.set_yticks(range(len(results)), list(results), fontsize=8)
     top.set_ylim(-0.7, len(results) - 0.3)
-    top.set_title("stable stiffness interval (bars; x: unstable samples)", fontsize=8)
-    ax.set_xlabel(f"joint {next(iter(joints)) + 1} stiffness [N m/rad] (dashed: nominal)")
-    ax.set_ylabel(_label(metric))
-    ax.legend(fontsize=7)
-    fig.suptitle(title or f"controllers compared: {metric}", fontsize=10)
+    handles, labels = top.get_legend_handles_labels()
+    if handles:
+        top.legend(handles, labels, fontsize=7, loc="upper right")
+    top.set_title("samples: stable (markers), unstable (red x); bar: exact stable interval; dashed: nominal",
+                  fontsize=8)
+    for ax, m in zip(axes[1:], metrics):
+        ax.set_ylabel(_label(m), fontsize=9)
+        if m == "spectral_abscissa":
+            ax.axhline(0.0, color="C3", lw=0.9, ls=":")
+    axes[1].legend(fontsize=7, loc="best", title="stable: line; unstable: x", title_fontsize=7)
+    fig.suptitle(title or f"Controllers compared against joint {j + 1} stiffness: " +
+                 " and ".join(_TITLES[m] for m in metrics) + " of the continuous-equivalent closed loop", fontsize=10)
     return fig
 
 
