@@ -166,6 +166,14 @@ def _resolve_design_path(arg: str | None) -> Path:
     return p
 
 
+def _source_label(arg: str | None) -> str:
+    """The design file as the user named it: their path, or "NAME (bundled)" for a bundled design."""
+    path = _resolve_design_path(arg)
+    if arg is not None and Path(arg).exists():
+        return arg
+    return f"{path.stem} (bundled)"
+
+
 def _one_line(exc: Exception) -> str:
     from .design.loader import DesignError
 
@@ -207,7 +215,7 @@ def _cmd_run(args) -> int:
         design = dataclasses.replace(design, robustness=dataclasses.replace(design.robustness, progress=True))
     out = Path(args.out)
     summary = run_design(design, out, quiet=args.quiet, log=lambda *a: print(*a, file=sys.stderr),
-                         allow_large=args.allow_large, force=args.force)
+                         allow_large=args.allow_large, force=args.force, source_label=_source_label(args.design))
     if not args.quiet:
         print(f"wrote {out / 'report.md'} ({summary['run_seconds']:.1f} s)")
     return 0

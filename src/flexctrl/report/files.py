@@ -78,7 +78,7 @@ def _robustness_files(r) -> dict:
             rplots.plot_monte_carlo(res, title=label)
         files[names.study(label)] = png_bytes(fig)
     if names.has_comparison(r):
-        files[names.ROBUSTNESS_COMPARISON] = png_bytes(rplots.plot_controller_comparison(rb.studies))
+        files[names.ROBUSTNESS_COMPARISON] = png_bytes(rplots.plot_controller_comparison(rb.studies, intervals=rb.intervals))
     return files
 
 

@@ -170,21 +170,26 @@ def _names(names) -> str:
     return names[0] if len(names) == 1 else ", ".join(names[:-1]) + " and " + names[-1]
 
 
-def _trade_off(name: str, c: str, table: dict) -> str:
-    worst, worst_c = 1.0, None
+def _trade_off(names, c: str, table: dict) -> str:
+    """The trade-off sentence of the entries ``names`` (tied best on c; each criterion at the group's best)."""
+    worst, worst_c, worst_v = 1.0, None, None
     for c2, vals in table.items():
-        if c2 == c or name not in vals or len(vals) < 2:
+        mine = [vals[k] for k in names if k in vals]
+        if c2 == c or not mine or len(vals) < 2:
             continue
-        best = (max if _CRITERIA[c2][2] else min)(vals.values())
-        r = _ratio(c2, vals[name], best)
+        pick = max if _CRITERIA[c2][2] else min
+        v, best = pick(mine), pick(vals.values())
+        r = _ratio(c2, v, best)
         if r > worst:
-            worst, worst_c = r, c2
+            worst, worst_c, worst_v = r, c2, v
+    who = "its" if len(names) == 1 else "their"
     if worst_c is None or worst <= TRADE_OFF_TOLERANCE:
-        return "no trade-off: it is within 10 % of the best on every other criterion."
+        return (f"no trade-off: {'it is' if len(names) == 1 else 'they are'} within 10 % of the best on every other "
+                "criterion.")
     vals = table[worst_c]
     best = (max if _CRITERIA[worst_c][2] else min)(vals.values())
     leaders = [k for k, v in vals.items() if v == best]
-    return (f"trade-off: its {_CRITERIA[worst_c][0]} is {_fmt(worst_c, vals[name])} against "
+    return (f"trade-off: {who} {_CRITERIA[worst_c][0]} is {_fmt(worst_c, worst_v)} against "
             f"{_fmt(worst_c, best)} for {_names(leaders)}.")
 
 
@@ -204,12 +209,12 @@ def best_per_criterion(runs, loops) -> tuple:
         if c == "interval":
             lf = loops[next(r.loop for r in runs if r.name == names[0])]
             lo, hi = lf.interval
-            shown = (f"{'below ' + format(lf.search_range[0], 'g') if lo is None else format(lo, '.4g')}.."
+            shown = (f"from {'below ' + format(lf.search_range[0], 'g') if lo is None else format(lo, '.4g')} to "
                      f"{'above ' + format(lf.search_range[1], 'g') if hi is None else format(hi, '.4g')} N m/rad, "
                      f"{'at least ' if lo is None or hi is None else ''}{best:.3g} decades")
         verb = "largest" if _CRITERIA[c][2] else "smallest"
         text = f"**{label[0].upper() + label[1:]}**: {_names(names)} ({verb}, {shown}); " + \
-            _trade_off(names[0], c, table)
+            _trade_off(names, c, table)
         out.append(Best(criterion=c, names=names, value=float(best), text=text))
     return tuple(out)
 
@@ -297,10 +302,13 @@ def convergence_notes(runs, loops, *, modes, doubled_modes) -> tuple:
     w2 = {r.name: _interval_width(loops_d.get(r.loop), doubled=True) for r in runs}
     w1 = {k: v for k, v in w1.items() if not math.isnan(v)}
     w2 = {k: v for k, v in w2.items() if not math.isnan(v)}
-    if len(w1) >= 2 and len(w2) >= 2:
+    if len(w1) >= 2 and w2:
         b1 = {k for k, v in w1.items() if v == max(w1.values())}
         b2 = {k for k, v in w2.items() if v == max(w2.values())}
-        if b1 != b2:
+        if not b1 & set(w2):
+            out.append(f"The widest stability interval, {_names(sorted(b1))}'s at {m1} modes, has no interval at {m2} "
+                       "(unstable at the nominal): that finding holds only for the truth model's mode count.")
+        elif b1 != b2:
             out.append(f"The widest stability interval is {_names(sorted(b1))}'s at {m1} modes but "
                        f"{_names(sorted(b2))}'s at {m2}: that finding holds only for the truth model's mode count.")
     return tuple(out)

@@ -68,7 +68,8 @@ def mode_energy_shares(t, residual, damped_hz) -> tuple[np.ndarray, float]:
     shares : numpy.ndarray, shape (n_modes,)
         Energy fraction of each band [-]; NaN when the residual has no energy or fewer than 8 samples.
     total : float
-        The residual's energy, sum over signals of the integral of the periodogram [m^2].
+        The residual's mean square, summed over the signals: the integral of the periodogram
+        [m^2] (Parseval; times the record's length it is the energy [m^2 s]).
     """
     t = np.asarray(t, float)
     x = np.asarray(residual, float).reshape(t.size, -1)

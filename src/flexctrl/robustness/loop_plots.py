@@ -125,8 +125,10 @@ def plot_loop_gains(analysis: LoopAnalysis, *, omega=None, title: str | None = N
         ax_m.semilogx(f, _db(H[:, i]), color="C0")
         ax_m.axhline(0.0, color="0.4", lw=0.8)
         phase = np.degrees(np.unwrap(np.angle(H[:, i])))
-        # shift by whole turns so that the phase near the gain crossover sits in (-360, 0]
-        k = int(np.argmin(np.abs(np.abs(H[:, i]) - 1.0)))
+        # shift by whole turns so that the phase at the gain crossover of the phase margin (else
+        # the sample nearest |L| = 1) sits in (-360, 0], where the margin bar is drawn
+        fc = analysis.gain_crossover_hz[i] if analysis.stable else math.nan
+        k = int(np.argmin(np.abs(f - fc))) if math.isfinite(fc) else int(np.argmin(np.abs(np.abs(H[:, i]) - 1.0)))
         phase -= 360.0 * math.ceil(phase[k] / 360.0)
         ax_p.semilogx(f, phase, color="C0")
         ax_p.axhline(-180.0, color="0.4", lw=0.8)

@@ -248,7 +248,8 @@ def stiffness_axis(ax, joint: int, *, label: bool = True) -> None:
         ax.set_xlabel(f"joint {joint + 1} stiffness sigma_{joint + 1} [N m/rad]")
 
 
-def plot_controller_comparison(results: dict, metric=None, *, title: str | None = None) -> Figure:
+def plot_controller_comparison(results: dict, metric=None, *, intervals: dict | None = None,
+                               title: str | None = None) -> Figure:
     """Several controllers' 1-D sweeps (same joint) compared on sample-time-independent measures.
 
     Top panel: each controller's stable samples (filled markers) and unstable samples (red
@@ -265,6 +266,9 @@ def plot_controller_comparison(results: dict, metric=None, *, title: str | None 
         Label -> 1-D sweep, all over the same joint.
     metric : str or sequence of str, optional
         Columns of :data:`COMPARABLE` to plot (one panel each); default both.
+    intervals : dict of {str: StabilityInterval}, optional
+        Exact intervals to draw as bars, by label (default: each sweep's own ``interval``). An
+        entry without ``lower``/``upper`` attributes (a loop unstable at the nominal) draws none.
     """
     metrics = list(COMPARABLE) if metric is None else ([metric] if isinstance(metric, str) else list(metric))
     bad = [m for m in metrics if m not in COMPARABLE]
@@ -292,8 +296,8 @@ def plot_controller_comparison(results: dict, metric=None, *, title: str | None 
     for k, (label, r) in enumerate(results.items()):
         col, mk = f"C{k % 10}", _MARKERS[k % len(_MARKERS)]
         x, st = r.stiffness[:, 0], r.stable
-        iv = r.interval
-        if iv is not None:
+        iv = (intervals or {}).get(label, r.interval)
+        if iv is not None and hasattr(iv, "search_range") and hasattr(iv, "nominal"):
             lo = iv.lower if iv.lower is not None else x[0]
             hi = iv.upper if iv.upper is not None else x[-1]
             top.plot([lo, hi], [k, k], "-", color=col, lw=7, alpha=0.35, solid_capstyle="butt")
@@ -321,11 +325,13 @@ def plot_controller_comparison(results: dict, metric=None, *, title: str | None 
                   fontsize=8)
     for ax, m in zip(axes[1:], metrics):
         ax.set_ylabel(_label(m), fontsize=9)
-        if m == "spectral_abscissa":
+        if m == "spectral_abscissa":  # symmetric log: a fast unstable sample must not flatten the rest
             ax.axhline(0.0, color="C3", lw=0.9, ls=":")
+            ax.set_yscale("symlog", linthresh=1.0)
     axes[1].legend(fontsize=7, loc="best", title="stable: line; unstable: x", title_fontsize=7)
-    fig.suptitle(title or f"Controllers compared against joint {j + 1} stiffness: " +
-                 " and ".join(_TITLES[m] for m in metrics) + " of the continuous-equivalent closed loop", fontsize=10)
+    fig.suptitle(title or f"Controllers compared against joint {j + 1} stiffness\n" +
+                 " and ".join(_TITLES[m] for m in metrics) + " of the continuous-equivalent closed loop (s = ln z / dt)",
+                 fontsize=10)
     return fig
 
 
