@@ -130,10 +130,22 @@ nav:
           - flexctrl.design: api/flexctrl.design.md
           - flexctrl.design.schema: api/flexctrl.design.schema.md
           - flexctrl.design.loader: api/flexctrl.design.loader.md
+          - flexctrl.design.builders: api/flexctrl.design.builders.md
           - flexctrl.design.limits: api/flexctrl.design.limits.md
           - flexctrl.design.feasibility: api/flexctrl.design.feasibility.md
           - flexctrl.design.validation: api/flexctrl.design.validation.md
-      - flexctrl.report: api/flexctrl.report.md
+      - Report:
+          - flexctrl.report: api/flexctrl.report.md
+          - flexctrl.report.compute: api/flexctrl.report.compute.md
+          - flexctrl.report.runs: api/flexctrl.report.runs.md
+          - flexctrl.report.shapers: api/flexctrl.report.shapers.md
+          - flexctrl.report.loops: api/flexctrl.report.loops.md
+          - flexctrl.report.findings: api/flexctrl.report.findings.md
+          - flexctrl.report.markdown: api/flexctrl.report.markdown.md
+          - flexctrl.report.summary: api/flexctrl.report.summary.md
+          - flexctrl.report.files: api/flexctrl.report.files.md
+          - flexctrl.report.names: api/flexctrl.report.names.md
+          - flexctrl.report.encode: api/flexctrl.report.encode.md
       - flexctrl.io: api/flexctrl.io.md
       - flexctrl.output: api/flexctrl.output.md
       - flexctrl.plotting: api/flexctrl.plotting.md
