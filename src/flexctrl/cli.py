@@ -23,6 +23,7 @@ import argparse
 import math
 import os
 import sys
+import time
 import tomllib
 import warnings
 from importlib import resources
@@ -214,10 +215,12 @@ def _cmd_run(args) -> int:
 
         design = dataclasses.replace(design, robustness=dataclasses.replace(design.robustness, progress=True))
     out = Path(args.out)
+    t0 = time.perf_counter()
     summary = run_design(design, out, quiet=args.quiet, log=lambda *a: print(*a, file=sys.stderr),
                          allow_large=args.allow_large, force=args.force, source_label=_source_label(args.design))
     if not args.quiet:
-        print(f"wrote {out / 'report.md'} ({summary['run_seconds']:.1f} s)")
+        print(f"wrote {out / 'report.md'} (computed in {summary['run_seconds']:.1f} s, "
+              f"{time.perf_counter() - t0:.1f} s with validation and figures)")
     return 0
 
 

@@ -133,7 +133,9 @@ class _LinearPlant:
         self.K, self.Cq = np.asarray(plant.K), np.asarray(plant.Cq)
         self.names = tuple(plant.ss.output_labels)
         self.n = plant.ss.ninputs
-        self.lengths = [link.length for link in plant.dynamics.arm.links]
+        # a TruthPlants model (robustness sweeps) carries no ArmDynamics, hence no link lengths: its runs
+        # keep the non-finite and joint-rate divergence bounds, not the tip-deflection one
+        self.lengths = [link.length for link in plant.dynamics.arm.links] if plant.dynamics is not None else []
 
     def _static_deviation(self, theta) -> np.ndarray:
         """Deviation state at rest with joint angles theta: K_dd ddelta = -K_dtheta dtheta (no torque on
