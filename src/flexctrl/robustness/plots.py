@@ -195,9 +195,9 @@ def plot_monte_carlo(result: SweepResult, metrics=None, *, percentiles=(5.0, 50.
         if m not in names:
             raise ParameterError(f"no column {m!r} in this sweep; columns are {list(names)}")
     panels = [f"sigma{j + 1}" for j in result.joints] + list(metrics)
-    ncol = 2 if len(panels) > 1 else 1
+    ncol = 2 if len(panels) > 3 and len(panels) % 2 == 0 else 1  # no empty panel in the grid
     nrow = int(math.ceil(len(panels) / ncol))
-    fig = Figure(figsize=(4.0 * ncol, 2.6 * nrow + 0.6), layout="constrained")
+    fig = Figure(figsize=(max(4.0 * ncol, 6.4), 2.6 * nrow + 0.6), layout="constrained")
     axes = np.atleast_1d(fig.subplots(nrow, ncol, squeeze=False).ravel())
     st = result.stable
     summ = result.summary(percentiles)
@@ -206,13 +206,19 @@ def plot_monte_carlo(result: SweepResult, metrics=None, *, percentiles=(5.0, 50.
         if name.startswith("sigma"):
             edges = np.geomspace(np.min(v), np.max(v), bins + 1) if np.min(v) < np.max(v) else bins
             ax.hist([v[st], v[~st]], bins=edges, stacked=True, color=["C0", "C3"], label=["stable", "unstable"])
-            ax.set_xscale("log")
             j = int(name[5:]) - 1
+            stiffness_axis(ax, j, label=False)
             ax.axvline(result.nominal[result.joints.index(j)], color="k", ls="--", lw=1, label="nominal")
         else:
             w = v[st & np.isfinite(v)]
             if w.size:
                 ax.hist(w, bins=bins, color="C0")
+            else:
+                ax.text(0.5, 0.5, "no stable sample with a value", transform=ax.transAxes, ha="center")
+            from matplotlib.ticker import MaxNLocator
+
+            ax.xaxis.set_major_locator(MaxNLocator(4))  # few ticks, so long labels do not collide
+            ax.ticklabel_format(axis="x", useOffset=False, style="sci", scilimits=(-3, 4))
         entry = summ["metrics"].get(name, {})
         for p, ls in zip(percentiles, (":", "-", ":", "--", "--")):
             key = f"p{float(p):g}"
@@ -330,7 +336,7 @@ def plot_controller_comparison(results: dict, metric=None, *, intervals: dict | 
             ax.set_yscale("symlog", linthresh=1.0)
     axes[1].legend(fontsize=7, loc="best", title="stable: line; unstable: x", title_fontsize=7)
     fig.suptitle(title or f"Controllers compared against joint {j + 1} stiffness\n" +
-                 " and ".join(_TITLES[m] for m in metrics) + " of the continuous-equivalent closed loop (s = ln z / dt)",
+                 " and ".join(_TITLES[m].split(" (")[0] for m in metrics) + " (continuous equivalent, s = ln z / dt)",
                  fontsize=10)
     return fig
 
