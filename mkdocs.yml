@@ -104,6 +104,7 @@ nav:
           - flexctrl.controllers.base: api/flexctrl.controllers.base.md
           - flexctrl.controllers.pd: api/flexctrl.controllers.pd.md
           - flexctrl.controllers.lqr: api/flexctrl.controllers.lqr.md
+          - flexctrl.controllers.riccati: api/flexctrl.controllers.riccati.md
           - flexctrl.controllers.shaping: api/flexctrl.controllers.shaping.md
           - flexctrl.controllers.shaping_plots: api/flexctrl.controllers.shaping_plots.md
           - flexctrl.controllers.mpc: api/flexctrl.controllers.mpc.md
