@@ -256,3 +256,26 @@ def test_two_link_report_end_to_end(tmp_path):
             rv = c["shaper"]["residual_vibration"]
             assert rv["shaped_peak"] < 0.5 * rv["unshaped_peak"], c["name"]
             assert c["shaper"]["flags"] == []
+
+
+# ------------------------------------------------------------------------------------------------
+# shaper_modes in design files: bad input names its key path
+# ------------------------------------------------------------------------------------------------
+
+def test_shaper_modes_key_is_checked_with_its_path():
+    from flexctrl.design.feasibility import check_feasibility
+    from flexctrl.design.loader import DesignError, load_design
+
+    two = Path(SRC) / "flexctrl" / "designs" / "two_link.toml"
+    for value, words in (("[0]", "expected >= 1"), ('"loudest"', "expected one of"),
+                         ("[1, 1]", "distinct"), ("2.5", "expected one of")):
+        with pytest.raises(DesignError) as e:
+            load_design(two, overrides=[f"controllers[1].shaper_modes={value}"])
+        assert any(p.path.startswith("controllers[1].shaper_modes") and words in p.message for p in e.value.problems)
+    with pytest.raises(DesignError) as e:
+        load_design(two, overrides=["controllers[0].shaper_modes=[1]"])  # PD has no shaper
+    assert any(p.path == "controllers[0].shaper_modes" and "only with a shaper" in p.message for p in e.value.problems)
+    d = load_design(two, overrides=["controllers[1].shaper_modes=[2, 99]"])
+    problems = check_feasibility(d)
+    assert any(p.path == "controllers[1].shaper_modes" and "[99] do not exist" in p.message for p in problems)
+    assert not check_feasibility(load_design(two, overrides=["controllers[1].shaper_modes=[1, 2]"]))
