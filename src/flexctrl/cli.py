@@ -25,6 +25,7 @@ import argparse
 import math
 import os
 import sys
+import time
 import tomllib
 import warnings
 from importlib import resources
@@ -168,6 +169,14 @@ def _resolve_design_path(arg: str | None) -> Path:
     return p
 
 
+def _source_label(arg: str | None) -> str:
+    """The design file as the user named it: their path, or "NAME (bundled)" for a bundled design."""
+    path = _resolve_design_path(arg)
+    if arg is not None and Path(arg).exists():
+        return arg
+    return f"{path.stem} (bundled)"
+
+
 def _one_line(exc: Exception) -> str:
     from .design.loader import DesignError
 
@@ -208,10 +217,12 @@ def _cmd_run(args) -> int:
 
         design = dataclasses.replace(design, robustness=dataclasses.replace(design.robustness, progress=True))
     out = Path(args.out)
+    t0 = time.perf_counter()
     summary = run_design(design, out, quiet=args.quiet, log=lambda *a: print(*a, file=sys.stderr),
-                         allow_large=args.allow_large, force=args.force)
+                         allow_large=args.allow_large, force=args.force, source_label=_source_label(args.design))
     if not args.quiet:
-        print(f"wrote {out / 'report.md'} ({summary['run_seconds']:.1f} s)")
+        print(f"wrote {out / 'report.md'} (computed in {summary['run_seconds']:.1f} s, "
+              f"{time.perf_counter() - t0:.1f} s with validation and figures)")
     return 0
 
 

@@ -152,7 +152,7 @@ def _record_report(rec: Record, design, resolution_hz, n_modes):
 
 def _stability_section(dsg, intervals: dict) -> tuple[list[str], list[dict]]:
     """Whether each linear feedback loop of the design is stable over the identified 95 % intervals."""
-    from ..report import build_controller
+    from ..design.builders import build_controller
     from ..models.linearize import coupled_model
     from .stability import stable_over
 
