@@ -262,15 +262,36 @@ def test_sweep_flags_agree_with_closed_loop_poles(sweep_lqi, lqi, plants):
         assert row["spectral_radius"] == pytest.approx(rho, rel=1e-8)
 
 
-def test_lean_loop_matrix_equals_closed_loop_matrix(plants, lqi, pd):
+@pytest.mark.parametrize("delay", [0, 1])
+def test_lean_loop_matrix_equals_closed_loop_matrix(plants, lqi, pd, delay):
+    """The sweeps' loop matrix is python-control's interconnection of the plant and controller systems.
+
+    Reference built here with ``control.feedback`` (positive feedback: the controller's y -> u map
+    returns the torque), the computation delay as a separate one-sample buffer system in series
+    with the plant; the sweeps' eigen path (``evaluate_sample``, on the plant in its own similar
+    coordinates) must give the spectral radius of that interconnection.
+    """
     from flexctrl.robustness import closed_loop_matrix
-    from flexctrl.robustness.evaluate import _loop_matrix
+    from flexctrl.robustness.evaluate import evaluate_sample
 
     Ad, Bd, C = plants.discrete({0: 120.0}, DT)
+    n_u = Bd.shape[1]
     for c in (lqi, pd):
         Cs = C[[plants.output_names.index(s) for s in c.sensors]]
-        ref = closed_loop_matrix(c, Ad, Bd, Cs)
-        np.testing.assert_allclose(_loop_matrix(c, Ad, Bd, Cs), ref, rtol=0, atol=1e-14 * np.max(np.abs(ref)))
+        ny = Cs.shape[0]
+        plant = control.ss(Ad, Bd, Cs, np.zeros((ny, n_u)), DT)
+        if delay:  # u_applied[k] = u[k - 1]: a buffer b+ = u, u_applied = b
+            plant = plant * control.ss(np.zeros((n_u, n_u)), np.eye(n_u), np.eye(n_u), np.zeros((n_u, n_u)), DT)
+        law = control.ss(c.Ac, c.Bc[:, :ny], c.Cc, c.Dc[:, :ny], DT)  # y -> u at a fixed reference
+        ref = control.feedback(plant, law, sign=1)
+        A = closed_loop_matrix(c, Ad, Bd, Cs, delay=delay)
+        z_ref = np.sort_complex(np.linalg.eigvals(np.asarray(ref.A)))
+        np.testing.assert_allclose(np.sort_complex(np.linalg.eigvals(A)), z_ref, rtol=0, atol=1e-9)
+        if not delay:  # same state order [x; xc]: the matrices themselves agree
+            np.testing.assert_allclose(A, np.asarray(ref.A), rtol=0, atol=1e-13 * np.max(np.abs(A)))
+        row = evaluate_sample(c, plants, {0: 120.0}, margins=False, delay=delay)
+        assert row["spectral_radius"] == pytest.approx(np.max(np.abs(z_ref)), rel=1e-9)
+        assert row["stable"] == bool(np.max(np.abs(z_ref)) < 1.0)
 
 
 def test_sweep_margins_and_manoeuvre_columns(arm, lqi, plants):
