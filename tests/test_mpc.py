@@ -19,6 +19,7 @@ import casadi as ca
 import control
 import numpy as np
 import pytest
+import scipy.linalg
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
@@ -445,40 +446,105 @@ def test_nmpc_gravity_target_is_the_static_equilibrium(arm):
     np.testing.assert_allclose(u, us, atol=1e-8)
 
 
-def test_ekf_tracks_the_design_model(design_dynamics):
-    ekf = extended_kalman_filter(design_dynamics, dt=DT)
-    from flexctrl.controllers.nmpc import _RK4, _stage_function
+def _zoh(A, B, dt):
+    """ZOH discretisation by the block exponential (independent of control.c2d)."""
+    n, m = B.shape
+    E = scipy.linalg.expm(np.block([[A, B], [np.zeros((m, n + m))]]) * dt)
+    return E[:n, :n], E[:n, n:]
 
-    rk4 = _RK4(_stage_function(design_dynamics.n_modes, False), design_dynamics.parameters, 1,
-               design_dynamics.n_x, 2, DT, 2)
-    rows = [list(design_dynamics.output_names).index(s) for s in ekf.sensors]
-    x = np.zeros(design_dynamics.n_x)
-    st = ekf.start(None, np.zeros(design_dynamics.n_x) + 0.0)
-    err = []
-    for k in range(100):
-        y = np.asarray(design_dynamics.outputs(x)).ravel()[rows]
-        xh, st = ekf.correct(st, y)
-        err.append(np.max(np.abs(xh - x)))
-        u = np.array([0.5 * np.sin(10 * k * DT), 0.2])
-        st = ekf.predict(st, u)
-        x = rk4(x[None, :], u[None, :])[0][0]
-    assert abs(x[1]) > 1.0  # the arm did move (large angles: the nonlinear model matters)
-    assert max(err) < 1e-8  # same model, exact start, no noise: the filter must not drift
-    # a wrong start (bent links, hub off by 0.05 rad) is forgotten
-    ekf = extended_kalman_filter(design_dynamics, dt=DT, initial_covariance=1e-3)
-    x = np.zeros(design_dynamics.n_x)
-    guess = x.copy()
-    guess[0], guess[2:6] = 0.05, 1e-3
-    st = ekf.start(None, guess)
-    err = []
-    for k in range(100):
-        y = np.asarray(design_dynamics.outputs(x)).ravel()[rows]
-        xh, st = ekf.correct(st, y)
-        err.append(np.max(np.abs(xh[:6] - x[:6])))
-        u = np.array([0.3 * np.sin(15 * k * DT), -0.1])
-        st = ekf.predict(st, u)
-        x = rk4(x[None, :], u[None, :])[0][0]
-    assert err[-1] < 1e-2 * err[0]
+
+def _kalman_reference(A, C, W, V):
+    """Steady-state filter of the Riccati equation P = A P A' - A P C'(C P C' + V)^-1 C P A' + W, written here.
+
+    Returns the a-priori covariance P, the current-estimator gain M = P C'(C P C' + V)^-1 and the
+    a-posteriori covariance P - M C P.
+    """
+    P = scipy.linalg.solve_discrete_are(A.T, C.T, W, V)
+    S = C @ P @ C.T + V
+    residual = A @ P @ A.T - A @ P @ C.T @ np.linalg.solve(S, C @ P @ A.T) + W - P
+    assert np.max(np.abs(residual)) < 1e-9 * np.max(np.abs(P))
+    M = P @ C.T @ np.linalg.inv(S)
+    return P, M, P - M @ C @ P
+
+
+def test_ekf_tracks_the_design_model(design_dynamics):
+    """From a wrong start, with torque and sensor noise, the EKF converges to the Kalman filter's accuracy.
+
+    Truth: the same nonlinear model integrated by CVODES (not the filter's RK4), driven by the known
+    torque plus white torque noise of the filter's process covariance, measured with white sensor
+    noise of its measurement covariance (fixed seed). Reference: the steady-state Kalman filter of the
+    model linearised at rest (CasADi Jacobians, ZOH by expm), solved here: its slowest error pole rho
+    implies n samples to forget 99 % of the start, and its a-posteriori covariance the error left. An
+    open-loop predictor (no correction), run on the same data, must fail the same check.
+    """
+    dyn, n_x = design_dynamics, design_dynamics.n_x
+    QN, RN = 1e-2, 1e-6
+    e0 = np.array([0.1, -0.08, 2e-3, -1e-3, 2e-3, 5e-4, 0.5, -0.5, 0.05, 0.05, 0.05, 0.05])  # start error
+    ekf = extended_kalman_filter(dyn, dt=DT, process_noise=QN, measurement_noise=RN,
+                                 initial_covariance=np.diag(4.0 * e0 ** 2))
+    rows = [list(dyn.output_names).index(s) for s in ekf.sensors]
+    x, u = ca.SX.sym("x", n_x), ca.SX.sym("u", 2)
+    f = dyn.forward_dynamics(x, u)
+    truth = ca.integrator("truth", "cvodes", {"x": x, "p": u, "ode": f}, 0.0, DT, {"abstol": 1e-12, "reltol": 1e-10})
+    jac = ca.Function("linearisation", [x, u], [ca.jacobian(f, x), ca.jacobian(f, u), ca.jacobian(dyn.outputs(x), x)])
+    Ac, Bc, H = (np.asarray(v) for v in jac(np.zeros(n_x), np.zeros(2)))
+    A, B = _zoh(Ac, Bc, DT)
+    H = H[rows]
+    _, M, P_post = _kalman_reference(A, H, QN * B @ B.T + ekf.state_noise * np.eye(n_x), RN * np.eye(len(rows)))
+    rho = np.max(np.abs(np.linalg.eigvals((np.eye(n_x) - M @ H) @ A)))
+    n_conv = int(np.ceil(np.log(1e-2) / np.log(rho)))
+    sigma = np.sqrt(np.diag(P_post))
+    assert np.all(np.abs(e0[:2]) > 50 * sigma[:2])  # the start is far outside the filter's accuracy
+
+    def run(correct: bool):
+        rng = np.random.default_rng(7)
+        xt = np.zeros(n_x)
+        st = ekf.start(None, xt + e0)
+        err, nees = [], []
+        for k in range(n_conv + 150):
+            y = np.asarray(dyn.outputs(xt)).ravel()[rows] + rng.normal(0.0, np.sqrt(RN), len(rows))
+            xh, st = ekf.correct(st, y) if correct else (st.x, st)
+            err.append(xh - xt)
+            nees.append(err[-1] @ np.linalg.solve(st.P, err[-1]))
+            uk = np.array([0.3 * np.sin(15 * k * DT), -0.1])
+            st = ekf.predict(st, uk)
+            xt = np.asarray(truth(x0=xt, p=uk + rng.normal(0.0, np.sqrt(QN), 2))["xf"]).ravel()
+        err = np.array(err[n_conv:])
+        return np.sqrt(np.mean(err ** 2, axis=0)) / sigma, float(np.mean(nees[n_conv:])), xt
+
+    ratio, nees, xt = run(True)
+    assert abs(xt[1]) > 1.0  # the arm did move far (large angles: the nonlinear model matters)
+    assert np.all((ratio > 0.6) & (ratio < 1.5)), ratio  # the optimal filter's error, not less, not more
+    assert 0.5 * n_x < nees < 2.0 * n_x  # its own covariance is consistent with its error
+    open_loop, _, _ = run(False)
+    assert np.max(open_loop) > 100.0
+
+
+def test_linear_mpc_terminal_cost_and_filter_solve_their_riccati_equations(model, mpc_limited):
+    """P (terminal weight, default) solves the control DARE; the filter gain M the filter DARE.
+
+    Written here: the ZOH model (expm), Q from the named output weights, the equations themselves.
+    M is read from the MPC's own small-signal law (:meth:`LinearMPC.unconstrained_controller`,
+    whose observer columns are A M + B Dc_y); the noise model is the documented default (torque
+    noise 1e-2 through B, 1e-10 on every state, sensor noise 1e-4).
+    """
+    mpc = mpc_limited
+    A, B = _zoh(np.asarray(model.ss.A), np.asarray(model.ss.B), DT)
+    Q, Rm = _q_matrix(model), R * np.eye(2)
+    P = mpc.P
+    BPB = Rm + B.T @ P @ B
+    residual = A.T @ P @ A - A.T @ P @ B @ np.linalg.solve(BPB, B.T @ P @ A) + Q - P
+    assert np.max(np.abs(residual)) < 1e-8 * np.max(np.abs(P))
+    np.testing.assert_allclose(mpc.K, np.linalg.solve(BPB, B.T @ P @ A), rtol=0, atol=1e-8 * np.abs(mpc.K).max())
+    assert np.max(np.abs(np.linalg.eigvals(A - B @ mpc.K))) < 1  # the stabilising solution
+
+    n_x = A.shape[0]
+    C = np.asarray(model.ss.C)[[list(model.ss.output_labels).index(s) for s in mpc.sensors]]
+    ny = C.shape[0]
+    lin = mpc.unconstrained_controller()
+    M = np.linalg.solve(A, lin.Bc[:, :ny] - B @ lin.Dc[:, :ny])
+    _, M_ref, _ = _kalman_reference(A, C, 1e-2 * B @ B.T + 1e-10 * np.eye(n_x), 1e-4 * np.eye(ny))
+    np.testing.assert_allclose(M, M_ref, rtol=0, atol=1e-6 * np.abs(M_ref).max())
 
 
 # --------------------------------------------------------------------------------------------
