@@ -1,5 +1,6 @@
 # Documentation site of flexctrl. Build: python -m mkdocs build --strict (tests/test_docs.py does,
-# after docs/gen_reference.py has regenerated docs/design-files.md from the design-file schema).
+# after docs/gen_reference.py has regenerated docs/design-files.md from the design-file schema;
+# docs/gen_architecture.py generates docs/architecture.md's import graph and tables from the source tree).
 site_name: flexctrl
 site_description: Control design for planar robot arms with flexible links and elastic joints
 docs_dir: docs
@@ -36,6 +37,7 @@ markdown_extensions:
 
 exclude_docs: |
   gen_reference.py
+  gen_architecture.py
   hooks/
 
 # Presentation only: Sphinx roles and math of the docstrings -> code and MathJax (see the file).
@@ -73,6 +75,7 @@ plugins:
 nav:
   - Home: index.md
   - Getting started: getting-started.md
+  - Architecture: architecture.md
   - Theory: theory.md
   - Numerics: numerics.md
   - Metrics of a run: metrics.md

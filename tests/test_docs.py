@@ -9,6 +9,9 @@
   every internal link and every mkdocstrings ``:::`` target of the API reference.
 * Every public module has an API page in the nav, and the convergence table of the model how-to
   matches what the code computes.
+* ``docs/architecture.md``'s import graph and tables are generated from the source tree by
+  ``docs/gen_architecture.py`` (in sync as checked out); its import analysis finds imports against
+  the pipeline in a tree built to have them, and the real tree has none at module level.
 """
 
 from __future__ import annotations
@@ -48,6 +51,16 @@ def _blocks(page: Path, lang: str) -> list[tuple[int, str]]:
         if m.group("lang") == lang:
             out.append((text.count("\n", 0, m.start("body")) + 1, m.group("body")))
     return out
+
+
+def _load_script(name: str):
+    if name in sys.modules:
+        return sys.modules[name]
+    spec = importlib.util.spec_from_file_location(name, DOCS / f"{name}.py")
+    mod = importlib.util.module_from_spec(spec)
+    sys.modules[name] = mod  # its dataclasses look their module up while being defined
+    spec.loader.exec_module(mod)
+    return mod
 
 
 def _gen_reference():
@@ -172,3 +185,75 @@ def test_sphinx_markup_hook_renders_roles_and_math():
                         "tau   N m\n====  =====</p>")
     assert table == ("<table><thead><tr><th>name</th><th>unit</th></tr></thead><tbody>"
                      "<tr><td><code>q</code></td><td>m and more</td></tr><tr><td>tau</td><td>N m</td></tr></tbody></table>")
+
+
+def _write_tree(root: Path, files: dict[str, str]) -> Path:
+    for rel, text in files.items():
+        path = root / "flexctrl" / rel
+        path.parent.mkdir(parents=True, exist_ok=True)
+        path.write_text(text)
+    return root / "flexctrl"
+
+
+def test_architecture_analysis_lists_imports_against_the_pipeline(tmp_path):
+    """On a small tree with known imports: kinds (module, lazy, typing), stages, upward imports, inference."""
+    gen = _load_script("gen_architecture")
+    src = _write_tree(tmp_path, {
+        "__init__.py": '"""Top level."""\nfrom .errors import E\n',
+        "errors.py": '"""Exception types."""\nclass E(Exception):\n    pass\n',
+        "params.py": '"""Parameters."""\nfrom .errors import E\n',
+        "models/__init__.py": '"""Models."""\n',
+        "models/arm.py": "from ..params import E\nfrom ..controllers.pd import joint_pd  # upward, at load time\n",
+        "controllers/__init__.py": '"""Controllers."""\n',
+        "controllers/pd.py": ("from typing import TYPE_CHECKING\nfrom . import base\nif TYPE_CHECKING:\n"
+                              "    from ..design import Design\nelse:\n    import flexctrl.models.arm\n"
+                              "def joint_pd():\n    from ..robustness.truth import plants  # upward, lazy\n"
+                              "    return plants\n"),
+        "controllers/base.py": "",
+        "robustness/__init__.py": '"""Robustness."""\n',
+        "robustness/truth.py": "from .. import __version__\n",
+        "design/__init__.py": '"""Design files: :mod:`.schema` and :func:`~flexctrl.design.loader.load`."""\n',
+        "integrators.py": '"""One RK4."""\nfrom .models import arm\n',
+        "broken.py": "def (:\n",
+    })
+    graph = gen.import_graph(src)
+    kinds = {(i.source, i.target): i.kind for i in graph.imports}
+    assert kinds[("flexctrl.models.arm", "flexctrl.controllers.pd")] == "module"
+    assert kinds[("flexctrl.controllers.pd", "flexctrl.robustness.truth")] == "lazy"
+    assert kinds[("flexctrl.controllers.pd", "flexctrl.design")] == "typing"
+    assert kinds[("flexctrl.controllers.pd", "flexctrl.models.arm")] == "module"  # the else of TYPE_CHECKING runs
+    assert kinds[("flexctrl.controllers.pd", "flexctrl.controllers.base")] == "module"  # "from . import base"
+    assert kinds[("flexctrl.robustness.truth", "flexctrl")] == "module"  # the package root, for an attribute
+    against = {(i.source, i.target, i.kind) for i in graph.against_pipeline()}
+    assert against == {("flexctrl.models.arm", "flexctrl.controllers.pd", "module"),
+                       ("flexctrl.controllers.pd", "flexctrl.robustness.truth", "lazy"),
+                       ("flexctrl.controllers.pd", "flexctrl.design", "typing"),
+                       ("flexctrl.robustness.truth", "flexctrl", "module")}
+    # an undeclared package sits in the earliest stage its imports allow, marked inferred
+    new = graph.packages["flexctrl.integrators"]
+    assert new.inferred and new.stage == graph.packages["flexctrl.models"].stage
+    assert graph.packages["flexctrl.design"].summary == "Design files: `.schema` and `load`."
+    assert len(graph.unreadable) == 1 and "broken.py" in graph.unreadable[0]
+    page = gen.generate(src, api=tmp_path / "no-api")
+    assert "| module | `flexctrl.models.arm` | `flexctrl.controllers.pd` | models | controllers |" in page
+    assert "| lazy | `flexctrl.controllers.pd` | `flexctrl.robustness.truth` | controllers | robustness |" in page
+    assert "inferred" in page and "broken.py" in page
+    figure = gen.draw(graph, tmp_path / "graph.svg")
+    assert "<svg" in figure.read_text()
+
+
+def test_architecture_page_is_generated_from_the_tree(tmp_path):
+    gen = _load_script("gen_architecture")
+    text = (DOCS / "architecture.md").read_text()
+    assert gen.splice(text, gen.generate()) == text, (
+        "docs/architecture.md is out of date with src/flexctrl; run python docs/gen_architecture.py")
+    graph = gen.import_graph()
+    assert not graph.unreadable
+    for name in graph.packages:
+        assert f"`{name}`" in text, f"{name} is missing from docs/architecture.md"
+    # the pipeline holds at load time: no package imports a later stage at module level
+    upward = [f"{i.source}:{i.line} imports {i.target}" for i in graph.against_pipeline() if i.kind == "module"]
+    assert not upward, "imports against the pipeline at module level: " + "; ".join(upward)
+    png = gen.draw(graph, tmp_path / "architecture.png")
+    assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    assert (DOCS / "figures" / "architecture.png").is_file()  # the page's figure is committed
