@@ -180,6 +180,9 @@ def test_shaper_flag_on_targets_that_do_not_vibrate():
     assert any("hold only 5 %" in f for f in flags)
     assert any("leaves out mode(s) [1]" in f for f in flags)
     assert any("does not reduce" in f for f in flags)
+    # energy outside every mode's band (drift, modes the design model lacks) is not held against the targets
+    dominant = _modes([True, False], [0.38, 0.01])
+    assert shapers.shaper_flags(dominant, unshaped_peak=1e-2, shaped_peak=1e-3) == ()
 
 
 def test_shaper_section_lists_targets_and_flags():

@@ -35,7 +35,7 @@ def build_controller(spec, design_model, n_joints: int, torque_limit=None):
 
     o = spec.options
     if spec.type == "pd":
-        return joint_pd(o["kp"], o["kd"], dt=spec.dt, n_joints=n_joints,
+        return joint_pd(o["kp"], o["kd"], dt=spec.dt, n_joints=n_joints, rate_filter=o.get("rate_filter"),
                         configuration=design_model.configuration, holding_torque=design_model.u0)
     if spec.type in ("lqg", "lqi"):
         d = lqr_design(design_model, o["Q"], o["R"], dt=spec.dt, integral=spec.type == "lqi",

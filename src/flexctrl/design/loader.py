@@ -296,6 +296,9 @@ def _build(data: dict, source: str, problems: list[Problem]) -> Design | None:
                 problems.append(Problem(f"{p}.sensors", f"{s!r} is not an output of the arm; outputs are {outputs}"))
         if t in ("lqg", "lqi") and "sensors" not in c:
             c["sensors"] = [f"theta{j + 1}" for j in range(n)]
+        if "rate_filter" in c and t != "pd":
+            problems.append(Problem(f"{p}.rate_filter", f"applies to type 'pd' only, this controller is {t!r}; "
+                                                         "remove the key"))
         for key, types in (("anti_windup", ("lqi",)), ("preview", ("mpc",))):
             if key in c and t not in types:
                 problems.append(Problem(f"{p}.{key}", f"applies to type {' or '.join(map(repr, types))} only, this "

@@ -109,6 +109,8 @@ SCHEMA = Section("A flexctrl design.", {
         "dt": Field("float", "sample period", "s", required=True, **_POS),
         "kp": Field("float_or_floats", "pd: proportional gains", "N m/rad", **_NONNEG),
         "kd": Field("float_or_floats", "pd: derivative gains", "N m s/rad", **_NONNEG),
+        "rate_filter": Field("float", "pd: cut-off of a first-order low-pass on each measured joint rate "
+                             "(absent: unfiltered)", "rad/s", **_POS),
         "Q": Field("table", "lqg/lqi/mpc: output weights {output name = weight}"),
         "R": Field("float_or_floats", "lqg/lqi/mpc: torque weights", "1/(N m)^2", default=1.0, **_POS),
         "integral_weight": Field("float_or_floats", "lqi: weight of the integral states", default=1.0, **_NONNEG),

@@ -17,7 +17,8 @@ design model, numbered 1.. in ascending natural frequency):
 
 ``shaper_modes = "residual"`` targets the modes lighter than ``shaper_max_damping`` whose share is
 at least :data:`MIN_SHARE` (at least the largest of them). A shaper is flagged when its targets
-hold less than :data:`COVERED_SHARE` of the residual energy, when a light mode with a share of at
+hold less than :data:`COVERED_SHARE` of the residual energy that lies in the modes' bands (the
+remainder outside every band is nothing a shaper of these modes could target), when a light mode with a share of at
 least :data:`MIN_SHARE` is left out, or when the shaped run's residual vibration peak is not at
 least :data:`MIN_REDUCTION` below the unshaped run's.
 """
@@ -37,7 +38,7 @@ __all__ = ["ShaperModes", "ShaperReport", "mode_energy_shares", "residual_signal
 BAND_FACTOR = 1.5
 #: share of the residual energy above which a light mode is a target ("residual") or must be one
 MIN_SHARE = 0.10
-#: share of the residual energy a shaper's targets must hold together
+#: share of the residual energy in the modes' bands that a shaper's targets must hold together
 COVERED_SHARE = 0.5
 #: the shaped run's residual vibration peak must be at least this fraction below the unshaped run's
 MIN_REDUCTION = 0.10
@@ -180,9 +181,11 @@ def shaper_flags(modes: ShaperModes, *, unshaped_peak: float, shaped_peak: float
     tgt = np.asarray(modes.targeted, bool)
     light = np.asarray(modes.light, bool)
     if np.all(np.isfinite(share)) and share.size:
-        covered = float(share[tgt].sum())
+        in_bands = float(share.sum())
+        covered = float(share[tgt].sum()) / in_bands if in_bands > 0 else 0.0
         if covered < COVERED_SHARE:
-            out.append(f"its targets hold only {100 * covered:.0f} % of the unshaped run's residual vibration energy")
+            out.append(f"its targets hold only {100 * covered:.0f} % of the unshaped run's residual vibration energy "
+                       f"in the closed-loop modes' bands ({100 * in_bands:.0f} % of it lies in those bands)")
         missed = [int(n) for n, s, t, lt in zip(modes.number, share, tgt, light) if s >= MIN_SHARE and not t and lt]
         if missed:
             out.append(f"it leaves out mode(s) {missed}, which carry at least {100 * MIN_SHARE:g} % each of the "
