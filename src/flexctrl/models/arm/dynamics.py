@@ -65,10 +65,10 @@ from typing import Sequence
 import casadi as ca
 import numpy as np
 
-from ..errors import ParameterError, SolverError
-from ..modal import ModeShapes, mode_shapes
-from ..params import Arm, TipBody, dimensionless_groups
-from .lumping import LumpingPolicy, lumped_tip_bodies
+from ...errors import ParameterError, SolverError
+from ...modal import ModeShapes, mode_shapes
+from ...params import Arm, TipBody, dimensionless_groups
+from ..lumping import LumpingPolicy, lumped_tip_bodies
 
 __all__ = ["ArmDynamics", "ArmSymbolic", "arm_dynamics", "arm_symbolic", "normalise_n_modes"]
 
