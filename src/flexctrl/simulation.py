@@ -32,14 +32,15 @@ from dataclasses import dataclass
 from typing import Callable
 
 import casadi as ca
-import control
 import numpy as np
 
 from ._casadi import BufferedFunction
 from .errors import ParameterError
+from .integrators import MAX_UNROLLED_SUBSTEPS, resolve_compile, rk4
 from .maneuver import Maneuver
 from .performance import Metrics, metrics
-from .models.arm import ArmDynamics, resolve_compile
+from .models.arm import ArmDynamics
+from .models.discretize import zoh
 from .models.linearize import CoupledModel, static_equilibrium
 
 __all__ = ["Maneuver", "SimulationResult", "Metrics", "simulate", "metrics", "rk4_substeps", "JOINT_RATE_BOUND",
@@ -51,9 +52,9 @@ JOINT_RATE_BOUND = 1.0e3
 #: RK4 substeps (over the whole run) above which ``simulate`` refuses a nonlinear run up front:
 #: ~ minutes of compiled evaluation on the two-link arm, hours interpreted
 MAX_RK4_SUBSTEPS = 20_000_000
-#: RK4 substeps unrolled into one CasADi graph; a sample needing more runs that block repeatedly
-#: (CasADi ``mapaccum``), so neither the graph nor its construction time grows with dt omega_max
-MAX_UNROLLED_SUBSTEPS = 32
+# MAX_UNROLLED_SUBSTEPS (re-exported from flexctrl.integrators): RK4 substeps unrolled into one
+# CasADi graph; a sample needing more runs that block repeatedly (CasADi ``mapaccum``), so neither
+# the graph nor its construction time grows with dt omega_max
 #: [bytes] memory of the result arrays (t, x, y, u, u_command, reference) above which ``simulate``
 #: refuses a run before allocating anything (1 GiB)
 MAX_RESULT_BYTES = 1 << 30
@@ -127,20 +128,20 @@ class SimulationResult:
 
 class _LinearPlant:
     def __init__(self, plant: CoupledModel, dt: float):
-        d = control.c2d(plant.ss, dt, method="zoh")
+        d = zoh(plant.ss, dt)
         self.Ad, self.Bd, self.C = np.asarray(d.A), np.asarray(d.B), np.asarray(plant.ss.C)
         self.x0, self.u0, self.y0 = np.asarray(plant.x0), np.asarray(plant.u0), np.asarray(plant.y0)
-        self.K, self.Cq = np.asarray(plant.K), np.asarray(plant.Cq)
+        self.stiffness = np.asarray(plant.K)  # d2V/dq2, (n_q, n_q)
         self.names = tuple(plant.ss.output_labels)
         self.n = plant.ss.ninputs
         self.lengths = [] if plant.arm is None else [link.length for link in plant.arm.links]
 
     def _static_deviation(self, theta) -> np.ndarray:
-        """Deviation state at rest with joint angles theta: K_dd ddelta = -K_dtheta dtheta (no torque on
-        the modal rows, B being the identity on the joint angles)."""
-        n = self.n
+        """Deviation state at rest with joint angles theta: K_dd ddelta = -K_dtheta dtheta (K the
+        stiffness matrix; no torque on the modal rows, B being the identity on the joint angles)."""
+        n, stiffness = self.n, self.stiffness
         dth = np.asarray(theta, float) - self.x0[:n]
-        dq = np.concatenate([dth, -np.linalg.solve(self.K[n:, n:], self.K[n:, :n] @ dth)])
+        dq = np.concatenate([dth, -np.linalg.solve(stiffness[n:, n:], stiffness[n:, :n] @ dth)])
         return np.concatenate([dq, np.zeros_like(dq)])
 
     def initial(self, theta):
@@ -189,43 +190,26 @@ class _NonlinearPlant:
         blocks, per_block = rk4_substeps(dt, plant)
         self.n_sub = blocks * per_block
         self.compiled = integrator == "rk4" and _compile_pays(compile, plant, n_steps * self.n_sub)
-        if self.compiled:
-            # the structure's right-hand side compiled to C once per process, called from an MX
-            # graph with this arm's parameters (faster than CasADi's interpreter on the SX step)
-            x, u = ca.MX.sym("x", plant.n_x), ca.MX.sym("u", plant.n_links)
-            fc, p = plant.symbolic.compiled_forward_dynamics, ca.DM(plant.parameters)
-
-            def f(xv, uv):
-                return fc(xv, uv, p)
-        else:
-            x, u = ca.SX.sym("x", plant.n_x), ca.SX.sym("u", plant.n_links)
-            f = plant.forward_dynamics
         if integrator == "cvodes":
-            ode = {"x": x, "p": u, "ode": f(x, u)}
+            x, u = ca.SX.sym("x", plant.n_x), ca.SX.sym("u", plant.n_links)
+            ode = {"x": x, "p": u, "ode": plant.forward_dynamics(x, u)}
             F = ca.integrator("plant", "cvodes", ode, 0.0, dt, {"abstol": 1e-10, "reltol": 1e-9})
             self.step = lambda xk, uk: F(x0=xk, p=uk)["xf"]
         else:
-            self.step = BufferedFunction(self._rk4(f, x, u, dt / self.n_sub, blocks, per_block))
+            if self.compiled:
+                # the structure's right-hand side compiled to C once per process, called from an MX
+                # graph with this arm's parameters (faster than CasADi's interpreter on the SX step)
+                x, u = ca.MX.sym("x", plant.n_x), ca.MX.sym("u", plant.n_links)
+                fc, p = plant.symbolic.compiled_forward_dynamics, ca.DM(plant.parameters)
+                f = ca.Function("forward_dynamics", [x, u], [fc(x, u, p)], ["x", "u"], ["xdot"])
+            else:
+                f = plant.forward_dynamics
+            self.step = BufferedFunction(rk4(f, dt, substeps=self.n_sub, max_unrolled=MAX_UNROLLED_SUBSTEPS,
+                                             graph="mx" if self.compiled else "sx", name="plant_step"))
         self.names = tuple(plant.output_names)
         self.n = plant.n_links
         self.lengths = [link.length for link in plant.arm.links]
         self._outputs = BufferedFunction(plant.outputs)
-
-    @staticmethod
-    def _rk4(f, x, u, h, blocks, per_block) -> ca.Function:
-        xk = x
-        for _ in range(per_block):
-            k1 = f(xk, u)
-            k2 = f(xk + h / 2 * k1, u)
-            k3 = f(xk + h / 2 * k2, u)
-            k4 = f(xk + h * k3, u)
-            xk = xk + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
-        block = ca.Function("plant_block", [x, u], [ca.densify(xk)])
-        if blocks == 1:
-            return block
-        xm, um = ca.MX.sym("x", x.shape[0]), ca.MX.sym("u", u.shape[0])
-        trajectory = block.mapaccum("plant_blocks", blocks)(xm, ca.repmat(um, 1, blocks))
-        return ca.Function("plant_step", [xm, um], [trajectory[:, -1]])
 
     def initial(self, theta):
         delta, _ = static_equilibrium(self.dyn, np.asarray(theta, float))

@@ -26,6 +26,7 @@ import numpy as np
 
 from ..errors import ParameterError
 from ..params import Arm, TipBody
+from .arm.kinematics import rigid_chain
 
 __all__ = ["LumpingPolicy", "lumped_tip_bodies"]
 
@@ -61,35 +62,16 @@ class LumpingPolicy:
 def _bodies_beyond(arm: Arm, i: int, angles: np.ndarray):
     """Mass, first moment (vector) and inertia about link i's tip of everything beyond link i.
 
-    Coordinates: link i's tip frame (x along its tangent), distal links rigid at ``angles``.
+    Coordinates: link i's tip frame (x along its tangent), distal links rigid at ``angles``
+    (:func:`~flexctrl.models.arm.kinematics.rigid_chain` of links i+1..n from that tip).
     """
     mass = 0.0
     moment = np.zeros(2)
     inertia = 0.0  # about the tip point
-    origin = np.zeros(2)
-    heading = 0.0
-    links = arm.links
-    for k in range(i + 1, len(links)):
-        link = links[k]
-        # hub k: point mass at the joint, rotor inertia turning with link k
-        mass += link.hub_mass
-        moment += link.hub_mass * origin
-        inertia += link.hub_mass * origin @ origin + link.hub_inertia
-        heading += angles[k]
-        u = np.array([math.cos(heading), math.sin(heading)])
-        m_k = link.mass
-        centre = origin + 0.5 * link.length * u
-        mass += m_k
-        moment += m_k * centre
-        inertia += m_k * link.length**2 / 12.0 + m_k * centre @ centre
-        origin = origin + link.length * u
-    if arm.payload is not None:
-        p = arm.payload
-        u = np.array([math.cos(heading), math.sin(heading)])
-        centre = origin + p.offset * u
-        mass += p.mass
-        moment += p.mass * centre
-        inertia += p.inertia + p.mass * centre @ centre
+    for body in rigid_chain(arm.links[i + 1:], arm.payload, angles[i + 1:]).bodies:
+        mass += body.mass
+        moment += body.mass * body.centre
+        inertia += body.inertia + body.mass * body.centre @ body.centre  # parallel-axis theorem
     return mass, moment, inertia
 
 
