@@ -100,7 +100,13 @@ nav:
           - flexctrl.models.lumping: api/flexctrl.models.lumping.md
           - flexctrl.models.link: api/flexctrl.models.link.md
           - flexctrl.models.arm: api/flexctrl.models.arm.md
+          - flexctrl.models.arm.layout: api/flexctrl.models.arm.layout.md
+          - flexctrl.models.arm.kinematics: api/flexctrl.models.arm.kinematics.md
+          - flexctrl.models.arm.energies: api/flexctrl.models.arm.energies.md
+          - flexctrl.models.arm.lagrange: api/flexctrl.models.arm.lagrange.md
+          - flexctrl.models.arm.dynamics: api/flexctrl.models.arm.dynamics.md
           - flexctrl.models.linearize: api/flexctrl.models.linearize.md
+          - flexctrl.models.discretize: api/flexctrl.models.discretize.md
       - Controllers:
           - flexctrl.controllers: api/flexctrl.controllers.md
           - flexctrl.controllers.base: api/flexctrl.controllers.base.md
@@ -114,6 +120,7 @@ nav:
           - flexctrl.controllers.qp: api/flexctrl.controllers.qp.md
           - flexctrl.controllers.riccati: api/flexctrl.controllers.riccati.md
       - flexctrl.maneuver: api/flexctrl.maneuver.md
+      - flexctrl.integrators: api/flexctrl.integrators.md
       - flexctrl.simulation: api/flexctrl.simulation.md
       - flexctrl.performance: api/flexctrl.performance.md
       - Robustness:

@@ -10,21 +10,31 @@ from __future__ import annotations
 import casadi as ca
 import numpy as np
 
+from .errors import ParameterError
+
 
 class BufferedFunction:
     """``f`` with dense vector inputs and outputs, evaluated into preallocated numpy buffers.
 
     ``__call__(*args)`` copies the arguments in, evaluates, and returns copies of the outputs (one
-    array, or a tuple for several outputs), each of shape ``(nnz,)``.
+    array, or a tuple for several outputs), each of shape ``(nnz,)``. The buffers make an instance
+    unsafe to share between threads (give each thread its own).
+
+    Raises
+    ------
+    ParameterError
+        If an input or output of ``f`` is sparse.
     """
 
     def __init__(self, f: ca.Function):
         for i in range(f.n_in()):
             if not f.sparsity_in(i).is_dense():
-                raise ValueError(f"BufferedFunction needs dense inputs; {f.name()} input {i} is sparse")
+                raise ParameterError(f"BufferedFunction needs dense inputs; {f.name()} input {i} is sparse: "
+                                     "wrap it with ca.densify on that input")
         for i in range(f.n_out()):
             if not f.sparsity_out(i).is_dense():
-                raise ValueError(f"BufferedFunction needs dense outputs; {f.name()} output {i} is sparse")
+                raise ParameterError(f"BufferedFunction needs dense outputs; {f.name()} output {i} is sparse: "
+                                     "return ca.densify(...) of it")
         self.f = f
         self._buf, self._run = f.buffer()
         self._args = [np.zeros(f.nnz_in(i)) for i in range(f.n_in())]

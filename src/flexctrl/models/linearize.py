@@ -43,7 +43,9 @@ class CoupledModel:
         d/dt (x - x0) = A (x - x0) + B (u - u0),    y - y0 = C (x - x0)
 
     and, in second-order form with ``dq = q - q0``, ``M dq'' + D dq' + K dq = B (u - u0)``,
-    ``y - y0 = Cq dq + Cv dq'``.
+    ``y - y0 = Cq dq + Cv dq'``. The fields ``M``, ``D`` and ``K`` are these second-order mass,
+    damping and stiffness matrices (K here is never the seed's dimensionless joint stiffness, nor a
+    controller gain).
 
     Attributes
     ----------
@@ -261,18 +263,18 @@ def coupled_model(arm: Arm, configuration, *, n_modes,
     q0 = np.concatenate([cfg, delta_eq])
     x0 = np.concatenate([q0, np.zeros(nq)])
     A, Bss, C = (np.asarray(v) for v in sym.linearization(x0, u0, p))
-    M = np.asarray(sym.mass_matrix(q0, p))
-    M = 0.5 * (M + M.T)
-    K = np.asarray(sym.potential_hessian(q0, p))
-    K = 0.5 * (K + K.T)
+    mass = np.asarray(sym.mass_matrix(q0, p))
+    mass = 0.5 * (mass + mass.T)
+    stiffness = np.asarray(sym.potential_hessian(q0, p))
+    stiffness = 0.5 * (stiffness + stiffness.T)
     y0 = np.asarray(sym.outputs(x0, p)).ravel()
     Dss = np.zeros((C.shape[0], n))
     sys = control.ss(A, Bss, C, Dss, states=list(dyn.state_names), inputs=list(dyn.input_names),
                      outputs=list(dyn.output_names), name="coupled_arm")
-    for a in (M, K, x0, u0, y0):
+    for a in (mass, stiffness, x0, u0, y0):
         a.setflags(write=False)
     return CoupledModel(
-        ss=sys, M=M, D=dyn.damping_matrix, K=K, B=dyn.input_matrix, Cq=C[:, :nq].copy(),
+        ss=sys, M=mass, D=dyn.damping_matrix, K=stiffness, B=dyn.input_matrix, Cq=C[:, :nq].copy(),
         Cv=C[:, nq:].copy(), x0=x0, u0=u0, y0=y0, configuration=tuple(float(v) for v in cfg),
         dynamics=dyn,
     )

@@ -55,7 +55,7 @@ def second_order_to_state_space(M, D, K, B, Cq, Cv, *, states, inputs, outputs, 
     State x = [q; q'] (positions first); A = [[0, I], [-M^-1 K, -M^-1 D]], B = [0; M^-1 B].
     """
     n = M.shape[0]
-    Minv_K = np.linalg.solve(M, K)
+    Minv_K = np.linalg.solve(M, K)  # M, D, K: mass, damping, stiffness matrices
     Minv_D = np.linalg.solve(M, D)
     Minv_B = np.linalg.solve(M, B)
     A = np.block([[np.zeros((n, n)), np.eye(n)], [-Minv_K, -Minv_D]])
@@ -74,7 +74,8 @@ class LinkModel:
     ss : control.StateSpace
         States ``theta, q1..qn, theta_dot, q1_dot..qn_dot``; input ``tau``; named outputs.
     M, D, K : numpy.ndarray, shape (n + 1, n + 1)
-        Second-order mass [kg m^2 | kg m | kg], damping and stiffness matrices in (theta, q).
+        Second-order mass [kg m^2 | kg m | kg], damping and stiffness matrices in (theta, q) (K is
+        the stiffness matrix, not the dimensionless joint stiffness of the groups).
     B : numpy.ndarray, shape (n + 1, 1)
         Input matrix (torque on theta).
     Cq, Cv : numpy.ndarray, shape (n_outputs, n + 1)
@@ -135,22 +136,22 @@ def link_model(arm: Arm, index: int, *, n_modes: int, lumping: LumpingPolicy | N
     n = _check_n_modes(n_modes)
     link = arm.links[index]
     tip = lumped_tip_bodies(arm, lumping)[index]
-    g = dimensionless_groups(link, tip)
-    modes = mode_shapes(*g.as_tuple(), n_modes=n)
+    groups = dimensionless_groups(link, tip)  # holds the dimensionless stiffness, not a matrix
+    modes = mode_shapes(*groups.as_tuple(), n_modes=n)
     l, rho = link.length, link.linear_density
     m = rho * l
     omega = modes.alpha**2 / link.time_scale
-    h = rho * l**2 * (modes.int_x_phi + g.Lambda * modes.phi_tip + g.Gamma * modes.dphi_tip
-                      + g.mu * (modes.dphi_tip + modes.phi_tip))
+    h = rho * l**2 * (modes.int_x_phi + groups.Lambda * modes.phi_tip + groups.Gamma * modes.dphi_tip
+                      + groups.mu * (modes.dphi_tip + modes.phi_tip))
     I_o = rho * l**3 / 3.0 + tip.inertia + 2.0 * tip.first_moment * l + tip.mass * l**2
-    M = np.zeros((n + 1, n + 1))
-    M[0, 0] = link.hub_inertia + I_o
-    M[0, 1:] = M[1:, 0] = h
-    M[1:, 1:] = m * modes.mass_matrix  # the identity to rounding: eq. 30 with P = 1
-    Kmat = np.zeros_like(M)
-    Kmat[1:, 1:] = m * np.diag(omega**2)
-    Dmat = np.zeros_like(M)
-    Dmat[1:, 1:] = np.diag(2.0 * link.damping_ratio * omega * m)
+    mass = np.zeros((n + 1, n + 1))
+    mass[0, 0] = link.hub_inertia + I_o
+    mass[0, 1:] = mass[1:, 0] = h
+    mass[1:, 1:] = m * modes.mass_matrix  # the identity to rounding: eq. 30 with P = 1
+    stiffness = np.zeros_like(mass)
+    stiffness[1:, 1:] = m * np.diag(omega**2)
+    damping = np.zeros_like(mass)
+    damping[1:, 1:] = np.diag(2.0 * link.damping_ratio * omega * m)
     B = np.zeros((n + 1, 1))
     B[0, 0] = 1.0
     z = np.zeros(n + 1)
@@ -163,9 +164,9 @@ def link_model(arm: Arm, index: int, *, n_modes: int, lumping: LumpingPolicy | N
     Cq, Cv = np.array(rows_q), np.array(rows_v)
     states = ["theta"] + [f"q{j + 1}" for j in range(n)]
     states += [s + "_dot" for s in states]
-    ss = second_order_to_state_space(M, Dmat, Kmat, B, Cq, Cv, states=states, inputs=["tau"], outputs=outputs,
-                                     name=f"link{index + 1}")
-    for a in (M, Dmat, Kmat, B, Cq, Cv, omega, h):
+    ss = second_order_to_state_space(mass, damping, stiffness, B, Cq, Cv, states=states, inputs=["tau"],
+                                     outputs=outputs, name=f"link{index + 1}")
+    for a in (mass, damping, stiffness, B, Cq, Cv, omega, h):
         a.setflags(write=False)
-    return LinkModel(ss=ss, M=M, D=Dmat, K=Kmat, B=B, Cq=Cq, Cv=Cv, modes=modes, tip=tip, omega=omega, h=h,
+    return LinkModel(ss=ss, M=mass, D=damping, K=stiffness, B=B, Cq=Cq, Cv=Cv, modes=modes, tip=tip, omega=omega, h=h,
                      index=index)
