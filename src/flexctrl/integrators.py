@@ -19,10 +19,13 @@ JIT policy
 ----------
 :func:`jit_compile` compiles a CasADi Function to machine code with the system C compiler, loads
 it and removes its temporary build folder at once (a loaded shared object stays mapped after its
-file is unlinked), so a process leaves nothing behind in the temporary directory. Flags: ``-O2``,
-measured on the two-link, three-mode right-hand side (``benchmarks/bench_jit_flags.py``; 2 cores):
-compile 0.26 / 0.54 / 0.68 / 0.69 s and one RK4 step 17.1 / 7.5 / 3.5 / 3.4 us at
--O0 / -O1 / -O2 / -O3: -O2 is twice as fast as -O1 for 0.14 s more compile time, -O3 gains nothing.
+file is unlinked), so a process leaves nothing behind in the temporary directory. Flags: ``-O1``,
+measured on the two-link, three-mode right-hand side (``benchmarks/bench_jit_flags.py``, best of 15
+interleaved rounds on the shared 2-core machine, three runs): one RK4 step costs 9.8-10.3 / 3.32-3.36
+/ 3.26-3.46 / 3.25 us at -O0 / -O1 / -O2 / -O3, compiling 0.27-0.32 / 0.36-0.50 / 0.47-0.66 /
+0.42-0.57 s. -O1 is within 3 % of the fastest and compiles ~25 % faster than -O2, which counts for
+the larger NMPC stage functions (a first, uninterleaved measurement that seemed to favour -O2 by 2x
+was load noise).
 Derivatives of a compiled Function stay interpreted (``der_options``): integrators and solvers build
 them at set-up even when they never call them, and compiling their large graphs takes minutes.
 """
@@ -41,7 +44,7 @@ __all__ = ["rk4", "rk4_update", "rk4_with_sensitivities", "jit_compile", "c_comp
            "JIT_FLAGS", "MAX_UNROLLED_SUBSTEPS"]
 
 #: flags of every JIT compilation (module docstring: the measurement behind them)
-JIT_FLAGS = ("-O2",)
+JIT_FLAGS = ("-O1",)
 #: RK4 substeps unrolled into one CasADi graph by default; more run that block repeatedly
 MAX_UNROLLED_SUBSTEPS = 32
 
@@ -191,7 +194,7 @@ def jit_compile(f: ca.Function, *, name: str | None = None) -> ca.Function:
 
     Notes
     -----
-    Compiling costs ~0.7 s for the two-link, three-mode right-hand side; cache the result (as
+    Compiling costs ~0.4 s for the two-link, three-mode right-hand side; cache the result (as
     :attr:`~flexctrl.models.arm.ArmSymbolic.compiled_forward_dynamics` does, once per structure
     and process). The temporary folder ``flexctrl_jit_*`` is removed before this returns, on
     success and on failure.

@@ -157,7 +157,7 @@ class _LinearPlant:
         return self.Ad @ x + self.Bd @ (u - self.u0)
 
 
-#: RK4 substeps from which compiling the right-hand side (~0.5 s, once per structure and process)
+#: RK4 substeps from which compiling the right-hand side (~0.4 s, once per structure and process)
 #: pays for itself: the compiled step saves ~40 us per substep on the two-link, three-mode arm
 _COMPILE_PAYS_OFF = 10_000
 
@@ -327,7 +327,7 @@ def simulate(controller, plant, *, t_final: float, reference: Callable[[float], 
     compile : bool or "auto"
         Nonlinear plant with RK4 only: evaluate the right-hand side compiled to C
         (:attr:`~flexctrl.models.arm.ArmSymbolic.compiled_forward_dynamics`, built once per arm
-        structure and process, ~0.5 s) instead of CasADi's interpreter (~3x faster per step).
+        structure and process, ~0.4 s) instead of CasADi's interpreter (~3x faster per step).
         "auto": compiled if this process has compiled the structure already, or if a C compiler
         is on PATH and the run has at least 10,000 RK4 substeps (where compiling pays for itself).
         Same arithmetic, so results agree to rounding.

@@ -1,7 +1,8 @@
 """Models: per-link (:mod:`.link`), coupled nonlinear (:mod:`.arm`) and linearised (:mod:`.linearize`).
 
 Data flow: :mod:`.lumping` (the tip body each link's mode problem sees) -> :mod:`.link` and
-:mod:`.arm` (CasADi energies -> nonlinear dynamics) -> :mod:`.linearize` (named StateSpace).
+:mod:`.arm` (layout, kinematics, CasADi energies -> nonlinear dynamics) -> :mod:`.linearize`
+(named StateSpace) -> :mod:`.discretize` (the one zero-order hold).
 Names are imported on first use (``flexctrl._lazy``), so reading a design file, which needs only
 :class:`LumpingPolicy`, does not load CasADi.
 """

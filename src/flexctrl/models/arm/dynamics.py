@@ -133,7 +133,7 @@ class ArmSymbolic:
         is evaluated thousands of times without derivatives, e.g. in a CVODES Adams integrator with
         functional iteration (``benchmarks/bench_models.py``). Derivatives of this Function are
         generated (interpreted) on request as for any SX Function. Needs a C compiler (``gcc``
-        or ``cc``); compiling takes ~0.7 s for the two-link model (:func:`flexctrl.integrators.jit_compile`:
+        or ``cc``); compiling takes ~0.4 s for the two-link model (:func:`flexctrl.integrators.jit_compile`:
         the one JIT policy, which leaves no build folder behind).
 
         Raises
