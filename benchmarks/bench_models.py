@@ -1,4 +1,4 @@
-"""Benchmark: coupled two-link flexible arm, 3 modes per link (models/arm.py, models/linearize.py).
+"""Benchmark: coupled two-link flexible arm, 3 modes per link (models/arm/, models/linearize.py).
 
 1. Build + linearise. The first ``coupled_model`` call of a process builds the CasADi graph of the
    structure (cached afterwards); then every new arm (here: EI and joint stiffness changed each
