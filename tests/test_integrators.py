@@ -121,3 +121,8 @@ print(float(step([1.0, 0.0], 0.0)[0]))
     assert float(out.stdout) == pytest.approx(math.cos(1.0), abs=1e-8)  # RK4 error ~3e-9 here
     assert "WARNING" not in out.stderr
     assert list(tmp.iterdir()) == []
+
+
+def test_dt_must_not_be_a_bool():
+    with pytest.raises(ParameterError, match="dt"):
+        rk4(_logistic(), True)

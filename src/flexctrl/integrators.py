@@ -112,7 +112,7 @@ def rk4(f: ca.Function, dt: float, *, substeps: int = 1, max_unrolled: int = MAX
     """
     if not isinstance(f, ca.Function) or f.n_in() != 2 or f.n_out() != 1:
         raise ParameterError(f"f must be a casadi.Function (x, u) -> xdot, got {f!r}")
-    if not (isinstance(dt, (int, float)) and dt > 0 and dt < float("inf")):
+    if isinstance(dt, bool) or not (isinstance(dt, (int, float)) and 0 < dt < float("inf")):
         raise ParameterError(f"dt must be a positive duration [s], got {dt!r}")
     if graph not in ("sx", "mx"):
         raise ParameterError(f"graph must be 'sx' or 'mx', got {graph!r}")

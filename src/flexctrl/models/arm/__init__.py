@@ -14,12 +14,12 @@ from typing import TYPE_CHECKING
 from ..._lazy import attach
 
 __getattr__, __dir__, __all__ = attach(__name__, {
-    "dynamics": ("ArmDynamics", "ArmSymbolic", "arm_dynamics", "arm_symbolic", "global_parameters",
+    "dynamics": ("ArmDynamics", "ArmSymbolic", "arm_dynamics", "arm_symbolic", "clear_arm_symbolic_cache", "global_parameters",
                  "link_parameters", "normalise_n_modes", "resolve_compile"),
     "kinematics": ("ChainPose", "RigidChain", "RigidMass", "planar_chain", "rigid_chain"),
 })
 
 if TYPE_CHECKING:
-    from .dynamics import (ArmDynamics, ArmSymbolic, arm_dynamics, arm_symbolic, global_parameters, link_parameters,
-                           normalise_n_modes, resolve_compile)
+    from .dynamics import (ArmDynamics, ArmSymbolic, arm_dynamics, arm_symbolic, clear_arm_symbolic_cache,
+                           global_parameters, link_parameters, normalise_n_modes, resolve_compile)
     from .kinematics import ChainPose, RigidChain, RigidMass, planar_chain, rigid_chain

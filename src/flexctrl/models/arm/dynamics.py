@@ -57,7 +57,8 @@ from .lagrange import equations_of_motion, linearization
 from .layout import ParameterLayout, input_names, normalise_n_modes, output_names, state_names
 
 __all__ = ["ArmDynamics", "ArmSymbolic", "arm_dynamics", "arm_symbolic", "normalise_n_modes", "resolve_compile",
-           "link_parameters", "global_parameters"]
+           "link_parameters", "global_parameters",
+           "clear_arm_symbolic_cache"]
 
 
 # --------------------------------------------------------------------------------------------
@@ -169,6 +170,11 @@ def _function(name, ins, outs, in_names, out_names, cse=False) -> ca.Function:
     # them makes the hot right-hand side ~7 % cheaper; on the large, once-per-model linearisation
     # graph it would cost more build time than it saves.
     return ca.Function(name, ins, ca.cse(list(outs)) if cse else outs, in_names, out_names)
+
+
+def clear_arm_symbolic_cache() -> None:
+    """Forget every cached :class:`ArmSymbolic` (at most 64 structures are kept, least recently used dropped)."""
+    _build_symbolic.cache_clear()
 
 
 @functools.lru_cache(maxsize=64)
