@@ -49,9 +49,9 @@ def test_every_problem_is_reported_at_once_with_key_paths():
     (("range = [0.25, 4.0]", "range = [2.0, 4.0]"), "robustness.range", "contain the nominal"),
     (("joint = 1", "joint = 5"), "robustness.joint", "1..2"),
     (("samples = 21", "samples = 0"), "robustness.samples", ">= 1"),
-    (('sensors = ["theta1", "theta2", "joint_deflection1", "joint_deflection2"]\nshaper = "zv"',
-      'sensors = ["theta1", "strain7"]\nshaper = "zv"'), "controllers[3].sensors", "not an output"),
-    (("kp = [20.2, 10.2]", "kp = [20.2, 10.2, 3.0]"), "controllers[0].kp", "one per joint"),
+    (('sensors = ["theta1", "theta2", "joint_deflection1", "joint_deflection2"]\nprocess_noise = 1e-3\nshaper = "zv"',
+      'sensors = ["theta1", "strain7"]\nprocess_noise = 1e-3\nshaper = "zv"'), "controllers[3].sensors", "not an output"),
+    (("kp = [5.05, 3.0]", "kp = [5.05, 3.0, 3.0]"), "controllers[0].kp", "one per joint"),
     (("torque_limit = [3.0, 1.0]", "torque_limit = [3.0, -1.0]"), "maneuver.torque_limit[1]", "> 0"),
 ])
 def test_malformed_designs(edit, path, words):

@@ -182,33 +182,22 @@ def _per_link(name, value, n, problems, kind=float):
 
 
 def _output_names(n: int) -> list[str]:
-    names = []
-    for i in range(1, n + 1):
-        names += [f"theta{i}", f"theta{i}_dot", f"joint_deflection{i}", f"base_curvature{i}", f"tip_deflection{i}"]
-    return names + ["ee_x", "ee_y"]
+    from ..models.arm.layout import output_names  # numpy only: checking a design stays CasADi-free
+
+    return list(output_names(n))
 
 
 def _rigid_holding_torque(arm: Arm, angles) -> np.ndarray:
-    """Gravity torque of the rigid arm at absolute-summed joint angles (a feasibility estimate)."""
-    g = arm.gravity
-    n = arm.n_links
-    phi = np.cumsum(angles)
-    tau = np.zeros(n)
-    # point masses and uniform links; torque on joint i from everything beyond joint i
-    pos = [np.zeros(2)]
-    for i, link in enumerate(arm.links):
-        pos.append(pos[-1] + link.length * np.array([math.cos(phi[i]), math.sin(phi[i])]))
-    for i in range(n):
-        for k in range(i, n):
-            link = arm.links[k]
-            centre = pos[k] + 0.5 * link.length * np.array([math.cos(phi[k]), math.sin(phi[k])])
-            tau[i] += link.mass * g * (centre[0] - pos[i][0])
-            if k + 1 < n:
-                tau[i] += arm.links[k + 1].hub_mass * g * (pos[k + 1][0] - pos[i][0])
-        if arm.payload is not None:
-            tip = pos[n] + arm.payload.offset * np.array([math.cos(phi[-1]), math.sin(phi[-1])])
-            tau[i] += arm.payload.mass * g * (tip[0] - pos[i][0])
-    return tau
+    """Gravity torque of the rigid arm at joint angles ``angles`` [rad] (a feasibility estimate) [N m].
+
+    tau_i = g sum over the bodies beyond joint i of m_b (x_b - x_joint_i), from the one copy of the
+    planar kinematics (:func:`flexctrl.models.arm.kinematics.rigid_chain`).
+    """
+    from ..models.arm.kinematics import rigid_chain
+
+    chain = rigid_chain(arm.links, arm.payload, angles)
+    return np.array([arm.gravity * sum(b.mass * (b.centre[0] - chain.pose.joints[i][0])
+                                       for b in chain.bodies if b.link >= i) for i in range(arm.n_links)])
 
 
 def _build(data: dict, source: str, problems: list[Problem]) -> Design | None:
