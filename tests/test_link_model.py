@@ -65,10 +65,15 @@ def test_free_frequencies_converge_to_fem(sigma, J_h):
 def test_state_space_names_and_structure():
     model = link_model(_arm(zeta=0.02), 0, n_modes=3)
     ss = model.ss
-    assert ss.state_labels == ["theta", "q1", "q2", "q3", "theta_dot", "q1_dot", "q2_dot", "q3_dot"]
-    assert ss.input_labels == ["tau"]
-    assert ss.output_labels == ["theta", "theta_dot", "joint_deflection", "base_curvature", "tip_deflection",
-                                "tip_position"]
+    assert ss.state_labels == ["theta1", "delta1_1", "delta1_2", "delta1_3", "theta1_dot", "delta1_1_dot",
+                               "delta1_2_dot", "delta1_3_dot"]
+    assert ss.input_labels == ["tau1"]
+    assert ss.output_labels == ["theta1", "theta1_dot", "joint_deflection1", "base_curvature1", "tip_deflection1",
+                                "tip_position1"]
+    # one naming scheme (issue 11): every output the one-link coupled model shares has the same name there
+    one = flexctrl.coupled_model(_arm(zeta=0.02), [0.0], n_modes=3)
+    assert set(ss.output_labels) - {"tip_position1"} <= set(one.ss.output_labels)
+    assert ss.state_labels == list(one.ss.state_labels) and ss.input_labels == list(one.ss.input_labels)
     np.testing.assert_allclose(model.M, model.M.T)
     assert np.all(np.linalg.eigvalsh(model.M) > 0)
     poles = ss.poles()

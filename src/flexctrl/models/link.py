@@ -13,18 +13,21 @@ h_j = rho l^2 [int X Phi_j + Lambda Phi_j(1) + Gamma Phi_j'(1) + mu (Phi_j'(1) +
 Omega = diag(omega_j), omega_j = alpha_j^2 / tau; Dq = diag(2 zeta omega_j m) (modal damping).
 The mode equations give omega_j^2 h_j = sigma phi_j'(0), the spring moment of mode j.
 
-States: theta, q_1..q_n, theta_dot, q_1_dot..q_n_dot. Input: tau. Outputs (SI):
+Signals are named as in :func:`flexctrl.coupled_model` (one scheme, k = index + 1 the 1-based link
+number): states theta{k}, delta{k}_1..delta{k}_n (the modal coordinates q_j), then their rates
+theta{k}_dot, delta{k}_j_dot. Input: tau{k}. Outputs (SI):
 
 =================== ====== ===============================================================
 name                unit   meaning
 =================== ====== ===============================================================
-theta               rad    hub (shaft) angle
-theta_dot           rad/s  hub rate
-joint_deflection    rad    spring deflection w'(0) = sum Phi_j'(0) q_j / l
-base_curvature      1/m    w''(0) = sum Phi_j''(0) q_j / l^2 (strain = curvature * distance
+theta{k}            rad    hub (shaft) angle
+theta{k}_dot        rad/s  hub rate
+joint_deflection{k} rad    spring deflection w'(0) = sum Phi_j'(0) q_j / l
+base_curvature{k}   1/m    w''(0) = sum Phi_j''(0) q_j / l^2 (strain = curvature * distance
                            from the neutral axis)
-tip_deflection      m      w(l) = sum Phi_j(1) q_j
-tip_position        m      l theta + w(l), the tip's arc position (linear)
+tip_deflection{k}   m      w(l) = sum Phi_j(1) q_j
+tip_position{k}     m      l theta + w(l), the tip's arc position (linear; the coupled model's
+                           end effector is ee_x, ee_y instead)
 =================== ====== ===============================================================
 """
 
@@ -160,11 +163,13 @@ def link_model(arm: Arm, index: int, *, n_modes: int, lumping: LumpingPolicy | N
         np.r_[0.0, modes.phi_tip], np.r_[l, modes.phi_tip],
     ]
     rows_v = [z, np.r_[1.0, np.zeros(n)], z, z, z, z]
-    outputs = ["theta", "theta_dot", "joint_deflection", "base_curvature", "tip_deflection", "tip_position"]
+    k = index + 1
+    outputs = [f"theta{k}", f"theta{k}_dot", f"joint_deflection{k}", f"base_curvature{k}", f"tip_deflection{k}",
+               f"tip_position{k}"]
     Cq, Cv = np.array(rows_q), np.array(rows_v)
-    states = ["theta"] + [f"q{j + 1}" for j in range(n)]
+    states = [f"theta{k}"] + [f"delta{k}_{j + 1}" for j in range(n)]
     states += [s + "_dot" for s in states]
-    ss = second_order_to_state_space(mass, damping, stiffness, B, Cq, Cv, states=states, inputs=["tau"],
+    ss = second_order_to_state_space(mass, damping, stiffness, B, Cq, Cv, states=states, inputs=[f"tau{k}"],
                                      outputs=outputs, name=f"link{index + 1}")
     for a in (mass, damping, stiffness, B, Cq, Cv, omega, h):
         a.setflags(write=False)
