@@ -54,18 +54,18 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..controllers.base import LinearController
-from ..controllers.shaping import InputShaper
-from ..errors import ParameterError
-from ..modal.roots import wave_numbers
-from ..params import Arm, dimensionless_groups
-from ..maneuver import Maneuver
-from .closed_loop import check_delay
-from .evaluate import _eigen_part, _eigen_rows, _other_parts
-from .interval import stability_interval
-from .results import ResultsFile, SweepResult, _dumps
-from .truth import TruthPlants, sample_column, sample_items
-from .uncertainty import parameter_value
+from ...controllers.base import LinearController
+from ...controllers.shaping import InputShaper
+from ...errors import ParameterError
+from ...modal.roots import wave_numbers
+from ...params import Arm, dimensionless_groups
+from ...maneuver import Maneuver
+from ..closed_loop import check_delay
+from ..evaluate import _eigen_part, _eigen_rows, _other_parts
+from ..interval import stability_interval
+from ..results import ResultsFile, SweepResult, _dumps
+from ..truth import TruthPlants, sample_column, sample_items
+from ..uncertainty import parameter_value
 
 __all__ = ["LogNormal", "Uniform", "sweep_1d", "sweep_2d", "monte_carlo", "shaper_sweep", "process_pool",
            "blas_threads"]
