@@ -123,13 +123,25 @@ nav:
           - flexctrl.robustness.interval: api/flexctrl.robustness.interval.md
           - flexctrl.robustness.evaluate: api/flexctrl.robustness.evaluate.md
           - flexctrl.robustness.sweeps: api/flexctrl.robustness.sweeps.md
+          - flexctrl.robustness.sweeps.api: api/flexctrl.robustness.sweeps.api.md
+          - flexctrl.robustness.sweeps.engine: api/flexctrl.robustness.sweeps.engine.md
+          - flexctrl.robustness.sweeps.checks: api/flexctrl.robustness.sweeps.checks.md
+          - flexctrl.robustness.sweeps.distributions: api/flexctrl.robustness.sweeps.distributions.md
+          - flexctrl.robustness.sweeps.spec: api/flexctrl.robustness.sweeps.spec.md
+          - flexctrl.robustness.sweeps.parallel: api/flexctrl.robustness.sweeps.parallel.md
+          - flexctrl.robustness.sweeps.worker: api/flexctrl.robustness.sweeps.worker.md
+          - flexctrl.robustness.sweeps.shapers: api/flexctrl.robustness.sweeps.shapers.md
+          - flexctrl.robustness.sweeps.progress: api/flexctrl.robustness.sweeps.progress.md
           - flexctrl.robustness.structures: api/flexctrl.robustness.structures.md
           - flexctrl.robustness.tuning: api/flexctrl.robustness.tuning.md
+          - flexctrl.robustness.tuning_types: api/flexctrl.robustness.tuning_types.md
           - flexctrl.robustness.results: api/flexctrl.robustness.results.md
           - flexctrl.robustness.uncertainty: api/flexctrl.robustness.uncertainty.md
           - flexctrl.robustness.uncertain_analysis: api/flexctrl.robustness.uncertain_analysis.md
+          - flexctrl.robustness.uncertain_results: api/flexctrl.robustness.uncertain_results.md
           - flexctrl.robustness.plots: api/flexctrl.robustness.plots.md
           - flexctrl.robustness.loop_analysis: api/flexctrl.robustness.loop_analysis.md
+          - flexctrl.robustness.frequency: api/flexctrl.robustness.frequency.md
           - flexctrl.robustness.root_locus: api/flexctrl.robustness.root_locus.md
           - flexctrl.robustness.loop_plots: api/flexctrl.robustness.loop_plots.md
       - Identification:
@@ -155,6 +167,7 @@ nav:
           - flexctrl.design.validation: api/flexctrl.design.validation.md
       - flexctrl.report: api/flexctrl.report.md
       - flexctrl.io: api/flexctrl.io.md
+      - flexctrl.jsonio: api/flexctrl.jsonio.md
       - flexctrl.output: api/flexctrl.output.md
       - flexctrl.plotting: api/flexctrl.plotting.md
       - flexctrl.seed: api/flexctrl.seed.md

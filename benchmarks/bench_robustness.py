@@ -57,7 +57,7 @@ from flexctrl.models.arm import global_parameters, link_parameters
 from flexctrl.models.linearize import coupled_model
 from flexctrl.robustness import TruthPlants, blas_threads, evaluate_sample, process_pool, sweep_1d
 from flexctrl.robustness.closed_loop import closed_loop_matrix
-from flexctrl.robustness.evaluate import _eigvals, _loop_matrix
+from flexctrl.robustness.evaluate import _eigvals
 from flexctrl.simulation import Maneuver, metrics, simulate
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
@@ -132,7 +132,7 @@ def baseline_eigen_row(controller, plants, stiffness):
     Ad, Bd, C = _baseline_discrete_similar(plants, stiffness, controller.dt)
     rows = [plants.output_names.index(s) for s in controller.sensors]
     Cs = C[rows]
-    z = _eigvals(_loop_matrix(controller, Ad, Bd, Cs))
+    z = _eigvals(closed_loop_matrix(controller, Ad, Bd, Cs))
     rho = float(np.max(np.abs(z)))
     with np.errstate(divide="ignore"):
         s = np.log(z.astype(complex)) / controller.dt
@@ -200,7 +200,7 @@ def main() -> None:
                 lambda k: modal_integrals(Ks[k % 997], g.Lambda, g.Gamma, g.mu, n_modes=N_TRUTH)),
             "parameter vector + CasADi M, K, C (buffers)": None,
             "ZOH: mass-normalised scaled expm": None,  # discrete_similar (no transform back)
-            "closed-loop matrix + LAPACK dgeev": cpu_us(lambda k: _eigvals(_loop_matrix(ctrl, Adz, Bdz, Cz[rows]))),
+            "closed-loop matrix + LAPACK dgeev": cpu_us(lambda k: _eigvals(closed_loop_matrix(ctrl, Adz, Bdz, Cz[rows]))),
             "row (log z, damping, abscissa, dict)": None,
         }
         t_raw = cpu_us(lambda k: plants._raw({0: sig[k % 997]}))

@@ -262,17 +262,6 @@ def test_sweep_flags_agree_with_closed_loop_poles(sweep_lqi, lqi, plants):
         assert row["spectral_radius"] == pytest.approx(rho, rel=1e-8)
 
 
-def test_lean_loop_matrix_equals_closed_loop_matrix(plants, lqi, pd):
-    from flexctrl.robustness import closed_loop_matrix
-    from flexctrl.robustness.evaluate import _loop_matrix
-
-    Ad, Bd, C = plants.discrete({0: 120.0}, DT)
-    for c in (lqi, pd):
-        Cs = C[[plants.output_names.index(s) for s in c.sensors]]
-        ref = closed_loop_matrix(c, Ad, Bd, Cs)
-        np.testing.assert_allclose(_loop_matrix(c, Ad, Bd, Cs), ref, rtol=0, atol=1e-14 * np.max(np.abs(ref)))
-
-
 def test_sweep_margins_and_manoeuvre_columns(arm, lqi, plants):
     from flexctrl.robustness.evaluate import _margins
     from flexctrl.simulation import Maneuver

@@ -370,7 +370,8 @@ def hinf_design(arm: Arm, *, joints, stiffness_range, n_modes_truth, dt: float, 
 
 def _reduce(G, K, WS, WU, WT, gamma, grid, order, tol, plants, dt, rows):
     """The reduced controller and its weighted norm (smallest acceptable order, or the one asked for)."""
-    from ..robustness.evaluate import _eigvals, _loop_matrix
+    from ..robustness.closed_loop import closed_loop_matrix
+    from ..robustness.evaluate import _eigvals
 
     n = G.ninputs
     Ad, Bd, Cz = plants.discrete_similar({0: plants.arm.links[0].joint_stiffness}, dt)
@@ -382,7 +383,7 @@ def _reduce(G, K, WS, WU, WT, gamma, grid, order, tol, plants, dt, rows):
         kn = weighted_norm(G, Kr, WS, WU, WT, grid)
         Kd = control.c2d(Kr, dt, method="tustin")
         c = _as_linear_controller(Kd, dt, n, np.zeros(n), np.zeros(n), {})
-        rho = np.max(np.abs(_eigvals(_loop_matrix(c, Ad, Bd, Cz[rows]))))
+        rho = np.max(np.abs(_eigvals(closed_loop_matrix(c, Ad, Bd, Cz[rows]))))
         return bool(kn <= (1 + tol) * gamma and rho < 1.0), kn
 
     full = K.nstates

@@ -18,12 +18,13 @@ from __future__ import annotations
 
 import control
 import numpy as np
+from scipy.linalg.lapack import dgeev as _dgeev
 
 from ..controllers.base import LinearController, sensor_rows
 from ..errors import ParameterError
 from ..models.linearize import CoupledModel
 
-__all__ = ["closed_loop", "closed_loop_matrix", "closed_loop_modes", "delay_augmented"]
+__all__ = ["closed_loop", "closed_loop_matrix", "closed_loop_poles", "closed_loop_modes", "delay_augmented"]
 
 
 def delay_augmented(Ad: np.ndarray, Bd: np.ndarray, C: np.ndarray, delay: int):
@@ -77,13 +78,49 @@ def check_delay(delay) -> int:
 def closed_loop_matrix(controller: LinearController, Ad: np.ndarray, Bd: np.ndarray, Cs: np.ndarray, *,
                        delay: int = 0) -> np.ndarray:
     """The closed-loop state matrix on [x; b_1..b_d; xc] of the sampled plant (Ad, Bd, Cs) (sensor rows
-    Cs) with ``delay`` samples of computation delay (the fast path of the robustness sweeps)."""
+    Cs) with ``delay`` samples of computation delay (the fast path of the robustness sweeps).
+
+    [[Ad + Bd Dc_y Cs, Bd Cc], [Bc_y Cs, Ac]], assembled in place in Fortran order, so LAPACK's
+    eigenvalue routines take it without a copy (~10 us of a ~270 us sample at 40 states). Where
+    the products overflow (gains of 1e308, say) the entries are inf or NaN, without a warning:
+    eigenvalue routines refuse such a matrix (``_eigvals`` raises ``LinAlgError`` saying so).
+    """
     Ad, Bd, Cs = delay_augmented(np.asarray(Ad), np.asarray(Bd), np.asarray(Cs), delay)
-    ny = Cs.shape[0]
-    Bcy, Dcy = controller.Bc[:, :ny], controller.Dc[:, :ny]
-    top = np.hstack([Ad + Bd @ Dcy @ Cs, Bd @ controller.Cc])
-    bottom = np.hstack([Bcy @ Cs, controller.Ac])
-    return np.vstack([top, bottom])
+    n, nc, ny = Ad.shape[0], controller.Ac.shape[0], Cs.shape[0]
+    Dcy = controller.Dc[:, :ny]
+    out = np.empty((n + nc, n + nc), order="F")
+    with np.errstate(over="ignore", invalid="ignore"):
+        out[:n, :n] = Ad
+        if Dcy.any():
+            out[:n, :n] += Bd @ (Dcy @ Cs)
+        out[:n, n:] = Bd @ controller.Cc
+        out[n:, :n] = controller.Bc[:, :ny] @ Cs
+    out[n:, n:] = controller.Ac
+    return out
+
+
+def _eigvals(A: np.ndarray) -> np.ndarray:
+    """Eigenvalues by LAPACK dgeev directly (no eigenvectors; what numpy does, minus its overhead).
+
+    Raises ``numpy.linalg.LinAlgError`` for a matrix with non-finite entries (an overflowed loop:
+    LAPACK would print "illegal value" on stderr and return garbage).
+    """
+    if not np.isfinite(A).all():
+        raise np.linalg.LinAlgError("the closed-loop matrix has non-finite entries (an overflow: are the "
+                                    "controller's gains or the plant's parameters too large?)")
+    wr, wi, _, _, info = _dgeev(A, compute_vl=0, compute_vr=0, overwrite_a=1)
+    if info != 0:  # pragma: no cover - the QR algorithm failed to converge
+        return np.linalg.eigvals(A).astype(complex)
+    return wr + 1j * wi
+
+
+def closed_loop_poles(controller: LinearController, Ad: np.ndarray, Bd: np.ndarray, Cs: np.ndarray, *,
+                      delay: int = 0) -> np.ndarray:
+    """Eigenvalues z (complex, shape (n + d m + n_c,)) of :func:`closed_loop_matrix`: the sampled loop's poles.
+
+    Raises ``numpy.linalg.LinAlgError`` if the loop matrix has non-finite entries (an overflow).
+    """
+    return _eigvals(closed_loop_matrix(controller, Ad, Bd, Cs, delay=delay))
 
 
 def closed_loop(controller: LinearController, plant: CoupledModel, *, delay: int = 0) -> control.StateSpace:
@@ -143,11 +180,11 @@ def closed_loop_modes(controller: LinearController, plant: CoupledModel, *, min_
     Each z-plane pole maps to s = ln(z) / dt; complex pairs with |Im s| > ``min_frequency`` give
     (omega_n = |s|, zeta = -Re s / |s|), one per pair, ascending in omega_n. These are what input
     shapers are designed from (the closed-loop modes of the feedback loop they shape). ``delay``:
-    samples of computation delay, as in :func:`closed_loop`.
+    samples of computation delay, as in :func:`closed_loop`. The (omega_n, zeta) of each pole are
+    python-control's ``damp`` (its s = ln z / dt); the pairs are picked by Im s = arg z / dt.
     """
-    z = closed_loop(controller, plant, delay=delay).poles()
-    s = np.log(z.astype(complex)) / controller.dt
-    s = s[s.imag > min_frequency]
-    wn = np.abs(s)
+    wn, zeta, z = closed_loop(controller, plant, delay=delay).damp()
+    keep = np.angle(z.astype(complex)) / controller.dt > min_frequency
+    wn, zeta = wn[keep], zeta[keep]
     order = np.argsort(wn)
-    return wn[order], (-s.real / wn)[order]
+    return wn[order], zeta[order]

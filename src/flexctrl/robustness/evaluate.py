@@ -16,12 +16,11 @@ import control
 import numpy as np
 import scipy.linalg
 import scipy.optimize
-from scipy.linalg.lapack import dgeev as _dgeev
 
 from ..controllers.base import LinearController
 from ..performance import metrics as run_metrics
 from ..simulation import simulate
-from .closed_loop import check_delay, delay_augmented
+from .closed_loop import _eigvals, check_delay, closed_loop_poles, delay_augmented  # noqa: F401 - _eigvals: callers import it here
 from .truth import TruthPlants, sample_column, sample_items
 
 __all__ = ["evaluate_sample", "loop_at_input", "loop_margins"]
@@ -157,39 +156,32 @@ def loop_margins(L: control.StateSpace) -> dict:
             "phase_margin_deg": float(pm), "disk_margin": alpha}
 
 
-def _margins(controller, Ad, Bd, Cs):
-    out = {}
+_MARGIN_KEYS = ("gain_margin_db", "phase_margin_deg", "disk_margin")
+#: errors of a margin computation that make it a failed margin (NaN and ``margins_failed``)
+_MARGIN_ERRORS = (np.linalg.LinAlgError, ValueError, ArithmeticError)
+
+
+def _nan_margins(n: int) -> dict:
+    return {f"{k}{i + 1}": math.nan for i in range(n) for k in _MARGIN_KEYS}
+
+
+def _margins(controller, Ad, Bd, Cs) -> dict:
+    """Margin columns of every actuator loop, and ``margins_failed``: whether any could not be computed.
+
+    A loop whose margins raise (a singular solve, a response that overflows) gets NaN margins and
+    the flag, so a failed computation is never read as a margin (nor as an unstable loop: the
+    row's ``stable`` says that).
+    """
+    out, failed = {}, False
     for i in range(controller.n_joints):
         try:
-            m = loop_margins(loop_at_input(controller, Ad, Bd, Cs, i))
-        except (np.linalg.LinAlgError, ValueError, ZeroDivisionError):  # a margin that cannot be computed: NaN
-            m = {"gain_margin_db": math.nan, "phase_margin_deg": math.nan, "disk_margin": math.nan}
-        out[f"gain_margin_db{i + 1}"] = m["gain_margin_db"]
-        out[f"phase_margin_deg{i + 1}"] = m["phase_margin_deg"]
-        out[f"disk_margin{i + 1}"] = m["disk_margin"]
+            with np.errstate(over="raise", invalid="raise"):
+                m = loop_margins(loop_at_input(controller, Ad, Bd, Cs, i))
+        except _MARGIN_ERRORS:
+            m, failed = dict.fromkeys(_MARGIN_KEYS, math.nan), True
+        out.update({f"{k}{i + 1}": m[k] for k in _MARGIN_KEYS})
+    out["margins_failed"] = failed
     return out
-
-
-def _loop_matrix(controller: LinearController, Ad, Bd, Cs) -> np.ndarray:
-    """:func:`closed_loop_matrix`, assembled in place (Fortran order, ready for LAPACK)."""
-    n, nc, ny = Ad.shape[0], controller.Ac.shape[0], Cs.shape[0]
-    Dcy = controller.Dc[:, :ny]
-    out = np.empty((n + nc, n + nc), order="F")
-    out[:n, :n] = Ad
-    if Dcy.any():
-        out[:n, :n] += Bd @ (Dcy @ Cs)
-    out[:n, n:] = Bd @ controller.Cc
-    out[n:, :n] = controller.Bc[:, :ny] @ Cs
-    out[n:, n:] = controller.Ac
-    return out
-
-
-def _eigvals(A: np.ndarray) -> np.ndarray:
-    """Eigenvalues by LAPACK dgeev directly (no eigenvectors; what numpy does, minus its overhead)."""
-    wr, wi, _, _, info = _dgeev(A, compute_vl=0, compute_vr=0, overwrite_a=1)
-    if info != 0:  # pragma: no cover - the QR algorithm failed to converge
-        return np.linalg.eigvals(A).astype(complex)
-    return wr + 1j * wi
 
 
 def _pole_columns(z: np.ndarray, dt: float) -> dict:
@@ -209,7 +201,7 @@ def _eigen_part(controller: LinearController, plants: TruthPlants, stiffness: di
     Ad, Bd, C = plants.discrete_similar(stiffness, controller.dt)
     rows = [plants.output_names.index(s) for s in controller.sensors]
     Ad, Bd, Cs = delay_augmented(Ad, Bd, C[rows], delay)
-    z = _eigvals(_loop_matrix(controller, Ad, Bd, Cs))
+    z = closed_loop_poles(controller, Ad, Bd, Cs)
     row = {sample_column(k): float(v) for k, v in sample_items(stiffness)}
     row.update(_pole_columns(z, controller.dt), delay=int(delay))
     return row, z, Ad, Bd, Cs
@@ -230,9 +222,10 @@ def _eigen_rows(controller: LinearController, plants: TruthPlants, samples) -> t
     n, nc = Ad.shape[1], controller.Ac.shape[0]
     Dcy = controller.Dc[:, :len(rows)]
     A = np.empty((Ad.shape[0], n + nc, n + nc))
-    A[:, :n, :n] = Ad + Bd @ (Dcy @ Cs) if Dcy.any() else Ad
-    A[:, :n, n:] = Bd @ controller.Cc
-    A[:, n:, :n] = controller.Bc[:, :len(rows)] @ Cs
+    with np.errstate(over="ignore", invalid="ignore"):  # an overflowed loop: eigvals refuses it (LinAlgError)
+        A[:, :n, :n] = Ad + Bd @ (Dcy @ Cs) if Dcy.any() else Ad
+        A[:, :n, n:] = Bd @ controller.Cc
+        A[:, n:, :n] = controller.Bc[:, :len(rows)] @ Cs
     A[:, n:, n:] = controller.Ac
     z = np.linalg.eigvals(A).astype(complex)
     # the columns of _pole_columns, elementwise the same operations, on the whole stack at once
@@ -258,10 +251,8 @@ def _other_parts(controller, plants, stiffness, row, Ad, Bd, Cs, *, margins, man
     if margins:
         if row["stable"]:
             row.update(_margins(controller, Ad, Bd, Cs))
-        else:
-            for i in range(n):
-                row.update({f"gain_margin_db{i + 1}": math.nan, f"phase_margin_deg{i + 1}": math.nan,
-                            f"disk_margin{i + 1}": math.nan})
+        else:  # not computed: an unstable loop has no margins (``stable`` says why they are NaN)
+            row.update(_nan_margins(n), margins_failed=False)
     if maneuver is not None:
         keys = [f"settling_time{i + 1}" for i in range(n)] + [f"overshoot{i + 1}" for i in range(n)] + \
                [f"residual_vibration_peak{j + 1}" for j in range(n)] + ["ee_error"] + \
@@ -292,7 +283,8 @@ def evaluate_sample(controller: LinearController, plants: TruthPlants, stiffness
         ``sigma<j>`` [N m/rad] for each given joint; ``delay`` [samples]; ``stable`` (bool); ``spectral_radius`` [-];
         ``spectral_abscissa`` [1/s] (max Re of ln(z)/dt); ``least_damping`` [-] (min damping ratio
         of the oscillatory poles); if ``margins`` and stable, ``gain_margin_db<i>``,
-        ``phase_margin_deg<i>`` and ``disk_margin<i>`` per actuator loop (NaN when unstable); if
+        ``phase_margin_deg<i>`` and ``disk_margin<i>`` per actuator loop (NaN when unstable) and
+        ``margins_failed`` (bool: a stable loop's margin could not be computed, so it is NaN); if
         ``maneuver`` and stable, from a run of ``t_final`` seconds on the linear truth plant
         (:func:`flexctrl.performance.metrics`, NaN if not settled, undefined or diverged):
         ``settling_time<i>`` [s], ``overshoot<i>`` [%], ``residual_vibration_peak<j>`` [m],

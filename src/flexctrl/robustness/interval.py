@@ -19,7 +19,7 @@ import numpy as np
 
 from ..controllers.base import LinearController
 from ..errors import ParameterError
-from .closed_loop import check_delay, delay_augmented
+from .closed_loop import check_delay, closed_loop_poles
 from .truth import TruthPlants
 
 __all__ = ["StabilityInterval", "spectral_radius", "stability_interval"]
@@ -28,12 +28,9 @@ __all__ = ["StabilityInterval", "spectral_radius", "stability_interval"]
 def spectral_radius(controller: LinearController, plants: TruthPlants, stiffness: dict, *, delay: int = 0) -> float:
     """Spectral radius of the sampled closed loop on the truth plant with ``stiffness`` {joint: sigma}
     and ``delay`` samples of computation delay."""
-    from .evaluate import _eigvals, _loop_matrix  # the sweeps' fast path (same numbers, less overhead)
-
     Ad, Bd, C = plants.discrete_similar(stiffness, controller.dt)  # similar: same eigenvalues
     rows = [plants.output_names.index(s) for s in controller.sensors]
-    Ad, Bd, Cs = delay_augmented(Ad, Bd, C[rows], check_delay(delay))
-    return float(np.max(np.abs(_eigvals(_loop_matrix(controller, Ad, Bd, Cs)))))
+    return float(np.max(np.abs(closed_loop_poles(controller, Ad, Bd, C[rows], delay=check_delay(delay)))))
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -96,6 +93,46 @@ def _bisect(f, stable_s: float, unstable_s: float, rtol: float):
     return a, b
 
 
+def _check_arguments(controller, arm, joint, search_range, growth, rtol) -> tuple[float, float]:
+    """Validate :func:`stability_interval`'s arguments; the search range's factors (lo, hi)."""
+    if not isinstance(controller, LinearController):
+        raise ParameterError(f"controller must be a linear controller, got {type(controller).__name__}")
+    n = arm.n_links
+    if isinstance(joint, bool) or not isinstance(joint, (int, np.integer)) or not 0 <= joint < n:
+        raise ParameterError(f"joint must be an index in [0, {n - 1}], got {joint!r}")
+    s0 = arm.links[joint].joint_stiffness
+    if not (0 < s0 < math.inf):
+        raise ParameterError(f"the nominal joint_stiffness of joint {joint} must be finite and > 0, got {s0!r}")
+    lo_f, hi_f = (float(v) for v in search_range)
+    if not (0 < lo_f < 1 < hi_f < math.inf):
+        raise ParameterError(
+            f"search_range must be stiffness factors (lo, hi) with 0 < lo < 1 < hi (it must contain the nominal), "
+            f"got {search_range!r}"
+        )
+    if not growth > 1:
+        raise ParameterError(f"growth must be > 1, got {growth!r}")
+    if not 0 < rtol < 1:
+        raise ParameterError(f"rtol must be in (0, 1), got {rtol!r}")
+    return lo_f, hi_f
+
+
+def _end(stable, s0: float, step: float, limit: float, rtol: float):
+    """One end of the interval: steps of factor ``step`` from s0 towards ``limit`` until the loop is
+    unstable, then bisection; (end, (stable side, unstable side)), or (None, None) if none before ``limit``."""
+    inside, s = s0, s0
+    while True:
+        s = s * step
+        if (step < 1 and s < limit) or (step > 1 and s > limit):
+            s = limit
+        if not stable(s):
+            break
+        inside = s
+        if s == limit:
+            return None, None
+    a, b = _bisect(stable, inside, s, rtol)
+    return math.sqrt(a * b), (a, b)
+
+
 def stability_interval(controller: LinearController, arm, *, joint: int, n_modes_truth, configuration=None,
                        search_range=(1e-3, 1e3), growth: float = 2.0, rtol: float = 1e-6,
                        lumping=None, plants: TruthPlants | None = None, delay: int = 0) -> StabilityInterval:
@@ -135,25 +172,9 @@ def stability_interval(controller: LinearController, arm, *, joint: int, n_modes
     ParameterError
         Bad joint, range not containing the nominal, or an unstable nominal loop.
     """
-    if not isinstance(controller, LinearController):
-        raise ParameterError(f"controller must be a linear controller, got {type(controller).__name__}")
     delay = check_delay(delay)
-    n = arm.n_links
-    if isinstance(joint, bool) or not isinstance(joint, (int, np.integer)) or not 0 <= joint < n:
-        raise ParameterError(f"joint must be an index in [0, {n - 1}], got {joint!r}")
+    lo_f, hi_f = _check_arguments(controller, arm, joint, search_range, growth, rtol)
     s0 = arm.links[joint].joint_stiffness
-    if not (0 < s0 < math.inf):
-        raise ParameterError(f"the nominal joint_stiffness of joint {joint} must be finite and > 0, got {s0!r}")
-    lo_f, hi_f = (float(v) for v in search_range)
-    if not (0 < lo_f < 1 < hi_f < math.inf):
-        raise ParameterError(
-            f"search_range must be stiffness factors (lo, hi) with 0 < lo < 1 < hi (it must contain the nominal), "
-            f"got {search_range!r}"
-        )
-    if not growth > 1:
-        raise ParameterError(f"growth must be > 1, got {growth!r}")
-    if not 0 < rtol < 1:
-        raise ParameterError(f"rtol must be in (0, 1), got {rtol!r}")
     if plants is None:
         cfg = controller.r0 if configuration is None else configuration
         plants = TruthPlants(arm, cfg, n_modes=n_modes_truth, lumping=lumping)
@@ -171,28 +192,8 @@ def stability_interval(controller: LinearController, arm, *, joint: int, n_modes
             f"{f', with a computation delay of {delay} samples' if delay else ''}); "
             "redesign the controller or check the truth model"
         )
-    ends, evidence = [], []
-    for direction, limit in ((1.0 / growth, lo_f * s0), (growth, hi_f * s0)):
-        inside, s = s0, s0
-        found = None
-        while True:
-            s = s * direction
-            if (direction < 1 and s < limit) or (direction > 1 and s > limit):
-                s = limit
-            if stable(s):
-                inside = s
-                if s == limit:
-                    break
-            else:
-                found = s
-                break
-        if found is None:
-            ends.append(None)
-            evidence.append(None)
-        else:
-            a, b = _bisect(stable, inside, found, rtol)
-            ends.append(math.sqrt(a * b))
-            evidence.append((a, b))
-    return StabilityInterval(joint=int(joint), nominal=s0, lower=ends[0], upper=ends[1], lower_evidence=evidence[0],
-                             upper_evidence=evidence[1], search_range=(lo_f * s0, hi_f * s0), rtol=rtol,
+    (lower, lower_ev), (upper, upper_ev) = (_end(stable, s0, 1.0 / growth, lo_f * s0, rtol),
+                                            _end(stable, s0, growth, hi_f * s0, rtol))
+    return StabilityInterval(joint=int(joint), nominal=s0, lower=lower, upper=upper, lower_evidence=lower_ev,
+                             upper_evidence=upper_ev, search_range=(lo_f * s0, hi_f * s0), rtol=rtol,
                              nominal_spectral_radius=rho0, delay=delay)

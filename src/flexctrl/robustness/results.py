@@ -31,14 +31,17 @@ import io
 import json
 import math
 import os
-import tempfile
 from dataclasses import dataclass, field
 
 import numpy as np
+import scipy.stats
 
 from ..errors import ParameterError
+from ..io import atomic_write
+from ..jsonio import canonical_dumps, compact_dumps
 
-__all__ = ["SweepResult", "ResultsFile", "read_results", "row_checksum", "FORMAT_VERSION", "CHECKSUM_KEY"]
+__all__ = ["SweepResult", "ResultsFile", "read_results", "row_checksum", "wilson_interval", "FORMAT_VERSION",
+           "CHECKSUM_KEY", "FAILED"]
 
 #: version 2: every row carries ``row_sha256``
 FORMAT_VERSION = 2
@@ -48,17 +51,13 @@ CHECKSUM_KEY = "row_sha256"
 _RESTART = "start afresh with another results file (flexctrl run: another --out, or --force) or delete the file"
 
 
-def _dumps(obj) -> str:
-    return json.dumps(obj, sort_keys=False, allow_nan=True, separators=(",", ":"))
-
-
 def row_checksum(row: dict) -> str:
     """SHA-256 (hex) of a row without its ``row_sha256``, as canonical JSON (sorted keys, no spaces).
 
     Floats are written by ``repr`` (shortest round-trip), so a row read back hashes to the same value.
     """
     body = {k: v for k, v in row.items() if k != CHECKSUM_KEY}
-    return hashlib.sha256(json.dumps(body, sort_keys=True, allow_nan=True, separators=(",", ":")).encode()).hexdigest()
+    return hashlib.sha256(canonical_dumps(body).encode()).hexdigest()
 
 
 def _check_header(head, path: str) -> None:
@@ -127,7 +126,7 @@ class ResultsFile:
                 self.discarded_torn_line = True
             if good_end == 0:
                 os.lseek(fd, 0, os.SEEK_SET)
-                os.write(fd, (_dumps(header) + "\n").encode())
+                os.write(fd, (compact_dumps(header) + "\n").encode())
                 os.fsync(fd)
             os.lseek(fd, 0, os.SEEK_END)
         except BaseException:
@@ -193,7 +192,7 @@ class ResultsFile:
         """Write rows with their checksums, one ``os.write`` each (unbuffered: in the OS as soon as written)."""
         for row in rows:
             row = {k: v for k, v in row.items() if k != CHECKSUM_KEY}
-            os.write(self._fd, (_dumps({**row, CHECKSUM_KEY: row_checksum(row)}) + "\n").encode())
+            os.write(self._fd, (compact_dumps({**row, CHECKSUM_KEY: row_checksum(row)}) + "\n").encode())
 
     def sync(self) -> None:
         """fsync the file (after each completed task)."""
@@ -244,17 +243,22 @@ def read_results(path) -> tuple[dict, list[dict]]:
     return head, rows
 
 
-def _wilson(k: int, n: int, z: float = 1.959963984540054) -> tuple[float, float]:
+def wilson_interval(k: int, n: int, confidence: float = 0.95) -> tuple[float, float]:
+    """Wilson score interval of a binomial proportion k / n (no continuity correction).
+
+    ``scipy.stats.binomtest(k, n).proportion_ci(method="wilson")``; (nan, nan) for n = 0.
+    """
     if n == 0:
         return (math.nan, math.nan)
-    p = k / n
-    den = 1 + z * z / n
-    c = (p + z * z / (2 * n)) / den
-    h = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / den
-    return (max(0.0, c - h), min(1.0, c + h))
+    ci = scipy.stats.binomtest(int(k), int(n)).proportion_ci(confidence_level=confidence, method="wilson")
+    return (float(ci.low), float(ci.high))
 
 
-_NOT_METRICS = ("index", "seed", "stable", "delay")
+#: the ``status`` of a row whose computation failed (it has ``reason`` and no metrics)
+FAILED = "failed"
+_NOT_METRICS = ("index", "seed", "stable", "delay", "status", "reason", "margins_failed")
+_FLAGS = ("stable", "margins_failed")
+_TEXT = {"status": "ok", "reason": ""}  # text columns and their value in rows without them
 
 
 @dataclass(frozen=True, eq=False)
@@ -321,11 +325,14 @@ class SweepResult:
         return tuple(names)
 
     def column(self, name: str) -> np.ndarray:
-        """One column as an array (float, NaN where a row lacks it; bool for ``stable``)."""
+        """One column as an array: float, NaN where a row lacks it; bool for ``stable`` and
+        ``margins_failed`` (False where missing); str for ``status`` ("ok" where missing) and ``reason``."""
         if name not in self.column_names:
             raise ParameterError(f"no column {name!r}; columns are {list(self.column_names)}")
-        if name == "stable":
+        if name in _FLAGS:
             return np.array([bool(r.get(name, False)) for r in self.rows])
+        if name in _TEXT:
+            return np.array([str(r.get(name, _TEXT[name])) for r in self.rows])
         if name in ("index", "seed"):
             return np.array([int(r[name]) for r in self.rows])
         return np.array([float(r.get(name, math.nan)) for r in self.rows])
@@ -334,6 +341,11 @@ class SweepResult:
     def columns(self) -> dict[str, np.ndarray]:
         """All columns as arrays (see :meth:`column`)."""
         return {k: self.column(k) for k in self.column_names}
+
+    @property
+    def failed(self) -> np.ndarray:
+        """Whether each sample's computation failed (its row has ``status = "failed"`` and a ``reason``)."""
+        return np.array([r.get("status") == FAILED for r in self.rows], bool)
 
     @property
     def stable(self) -> np.ndarray:
@@ -349,20 +361,30 @@ class SweepResult:
     def summary(self, percentiles=(5.0, 50.0, 95.0)) -> dict:
         """Fraction stable (with a 95 % Wilson interval) and percentiles of every metric.
 
-        Metric percentiles are over the stable samples' finite values (an unstable loop has no
-        settling time or margins); ``n`` counts them. Stiffness percentiles are over all samples.
+        Failed samples (``status = "failed"``: their computation failed, so they are neither stable
+        nor unstable) are counted apart in ``n_failed``; ``fraction_stable`` and its interval are
+        over the ``n_samples - n_failed`` samples evaluated. Metric percentiles are over the stable
+        samples' finite values (an unstable loop has no settling time or margins); ``n`` counts
+        them; ``n_margins_failed`` counts stable samples whose margins could not be computed.
+        Stiffness percentiles are over all samples.
         """
         pct = tuple(float(p) for p in percentiles)
         if not all(0.0 <= p <= 100.0 for p in pct):
             raise ParameterError(f"percentiles must lie in [0, 100], got {percentiles!r}")
         n = self.n_samples
-        out: dict = {"kind": self.kind, "controller": self.controller_name, "n_samples": n}
-        if "stable" in self.column_names:
+        failed = self.failed
+        n_eval = n - int(failed.sum())
+        out: dict = {"kind": self.kind, "controller": self.controller_name, "n_samples": n,
+                     "n_failed": n - n_eval}
+        if "stable" in self.column_names or (self.controller_name and failed.any()):  # a loop was analysed
             st = self.stable
             k = int(st.sum())
-            out.update(n_stable=k, fraction_stable=(k / n) if n else math.nan, fraction_stable_ci95=_wilson(k, n))
+            out.update(n_stable=k, fraction_stable=(k / n_eval) if n_eval else math.nan,
+                       fraction_stable_ci95=wilson_interval(k, n_eval))
         else:
-            st = np.ones(n, bool)
+            st = ~failed
+        if "margins_failed" in self.column_names:
+            out["n_margins_failed"] = int(np.sum(self.column("margins_failed") & st))
         if self.interval is not None:
             out["stability_interval"] = {"lower": self.interval.lower, "upper": self.interval.upper}
         metrics = {}
@@ -381,9 +403,7 @@ class SweepResult:
         return out
 
     def to_csv(self, path) -> None:
-        """Write the table as CSV, atomically (temporary file in the same directory, then rename)."""
-        path = os.fspath(path)
-        d = os.path.dirname(os.path.abspath(path))
+        """Write the table as CSV, atomically (:func:`flexctrl.io.atomic_write`: the usual file mode)."""
         names = self.column_names
         buf = io.StringIO()
         w = csv.writer(buf, lineterminator="\n")
@@ -391,22 +411,4 @@ class SweepResult:
         for r in self.rows:
             w.writerow(["" if k not in r else (repr(float(r[k])) if isinstance(r[k], float) else r[k])
                         for k in names])
-        fd, tmp = tempfile.mkstemp(prefix=".tmp-", suffix=".csv", dir=d)
-        try:
-            with os.fdopen(fd, "w", newline="") as f:
-                f.write(buf.getvalue())
-                f.flush()
-                os.fsync(f.fileno())
-            os.replace(tmp, path)
-        except BaseException:
-            if os.path.exists(tmp):
-                os.remove(tmp)
-            raise
-        try:  # make the rename durable
-            dfd = os.open(d, os.O_RDONLY)
-            try:
-                os.fsync(dfd)
-            finally:
-                os.close(dfd)
-        except OSError:  # pragma: no cover - some filesystems refuse fsync on directories
-            pass
+        atomic_write(path, buf.getvalue())

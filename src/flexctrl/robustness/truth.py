@@ -54,36 +54,7 @@ from ..models.lumping import lumped_tip_bodies
 from ..params import Arm, dimensionless_groups
 from .uncertainty import PARAMETER_KINDS, _parse, with_parameters
 
-__all__ = ["TruthPlants", "with_joint_stiffness", "zoh"]
-
-
-def zoh(A: np.ndarray, B: np.ndarray, dt: float, *, n_q: int | None = None, velocity_scale: float | None = None):
-    """Zero-order-hold discretisation (Ad, Bd) of x' = A x + B u over dt [s].
-
-    ``expm([[A, B], [0, 0]] dt)``; for a second-order model (x = [q; q'], ``n_q`` positions) the
-    velocities are first scaled by ``velocity_scale`` (a diagonal similarity, exact), which
-    balances the block matrix (norm ~omega dt instead of omega^2 dt, so fewer squarings).
-    """
-    n, m = B.shape
-    E = np.zeros((n + m, n + m))
-    c = float(velocity_scale) if (n_q is not None and velocity_scale) else None
-    E[:n, :n] = A
-    E[:n, n:] = B
-    if c is not None:
-        # z = T x, T = diag(I, I / c): T A T^-1 and T B
-        E[:n_q, n_q:n] *= c
-        E[n_q:n, :n_q] /= c
-        E[n_q:n, n:] /= c
-    return _unscale(scipy.linalg.expm(E * dt), n, n_q, c)
-
-
-def _unscale(F, n, n_q, c):
-    Ad, Bd = F[:n, :n].copy(), F[:n, n:].copy()
-    if c is not None:
-        Ad[:n_q, n_q:] /= c
-        Ad[n_q:, :n_q] *= c
-        Bd[n_q:] *= c
-    return Ad, Bd
+__all__ = ["TruthPlants", "with_joint_stiffness"]
 
 
 def _validate(arm: Arm, stiffness: dict) -> None:

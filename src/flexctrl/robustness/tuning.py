@@ -31,8 +31,7 @@ finer, and certified by :func:`~flexctrl.robustness.interval.stability_interval`
 from __future__ import annotations
 
 import math
-import threading
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 import scipy.optimize
@@ -40,201 +39,21 @@ from scipy.stats import qmc
 
 from ..controllers.base import LinearController
 from ..errors import ParameterError, SolverError
-from ..maneuver import Maneuver
 from ..params import Arm
 from ..simulation import metrics as run_metrics
 from ..simulation import simulate
-from .evaluate import _eigvals, _loop_matrix, loop_at_input, loop_margins
-from .interval import StabilityInterval, spectral_radius, stability_interval
-from .sweeps import blas_threads
-from .truth import TruthPlants
+from .closed_loop import closed_loop_poles
+from .evaluate import loop_at_input, loop_margins
+from .interval import spectral_radius, stability_interval
+from .sweeps.parallel import blas_threads
+from .sweeps.worker import PlantsKey, plants_for
+from .tuning_types import DesignFigures, JointCertificate, RobustTuning, TuningConstraints, TuningIteration
 
 __all__ = ["TuningConstraints", "TuningIteration", "DesignFigures", "JointCertificate", "RobustTuning",
            "robust_tune"]
 
 _OBJECTIVES = ("damping", "decay")
 _FAILED = 1e6  # score of a candidate whose design itself failed (no controller)
-
-
-@dataclass(frozen=True, kw_only=True)
-class TuningConstraints:
-    """Constraints at the nominal truth plant.
-
-    Attributes
-    ----------
-    min_disk_margin : float, optional
-        Least symmetric disk margin alpha over the actuator loops (each broken in turn), in (0, 2).
-    max_settling_time : float, optional
-        Largest joint settling time [s] of ``maneuver`` (needs ``maneuver``).
-    maneuver : Maneuver, optional
-        The manoeuvre simulated on the linear nominal truth plant.
-    t_final : float, optional
-        Simulation length [s] (default 3 x duration + 1 s).
-    torque_limit : float or sequence of float, optional
-        Actuator saturation in that simulation [N m].
-    band : float
-        Settling band, fraction of the move (``settling_band`` of :func:`flexctrl.performance.metrics`).
-    """
-
-    min_disk_margin: float | None = None
-    max_settling_time: float | None = None
-    maneuver: Maneuver | None = None
-    t_final: float | None = None
-    torque_limit: object = None
-    band: float = 0.02
-
-    def __post_init__(self):
-        if self.min_disk_margin is not None and not 0 < self.min_disk_margin < 2:
-            raise ParameterError(f"min_disk_margin must be in (0, 2) (alpha of the symmetric disk), got "
-                                 f"{self.min_disk_margin!r}")
-        if self.max_settling_time is not None:
-            if not (math.isfinite(self.max_settling_time) and self.max_settling_time > 0):
-                raise ParameterError(f"max_settling_time must be > 0 s, got {self.max_settling_time!r}")
-            if not isinstance(self.maneuver, Maneuver):
-                raise ParameterError("max_settling_time needs maneuver=Maneuver(start=..., goal=..., duration=...)")
-        if self.maneuver is not None and not isinstance(self.maneuver, Maneuver):
-            raise ParameterError(f"maneuver must be a Maneuver, got {type(self.maneuver).__name__}")
-        if self.t_final is not None and not (math.isfinite(self.t_final) and self.t_final > 0):
-            raise ParameterError(f"t_final must be > 0 s, got {self.t_final!r}")
-        if not 0 < self.band < 1:
-            raise ParameterError(f"band must be in (0, 1), got {self.band!r}")
-
-
-@dataclass(frozen=True, kw_only=True)
-class TuningIteration:
-    """One Nelder-Mead iteration of one start: its best vertex."""
-
-    start: int
-    iteration: int
-    parameters: dict
-    objective: float
-    worst_case: float
-    feasible: bool
-
-
-@dataclass(frozen=True, kw_only=True)
-class DesignFigures:
-    """What one parameter set achieves (the tuned or the nominal design).
-
-    Attributes
-    ----------
-    parameters : dict
-        ``{name: value}``.
-    worst_case : float
-        Worst case over the ranges of the objective's figure (damping ratio [-] or decay rate [1/s]).
-    worst_stiffness : dict
-        ``{joint (0-based): sigma [N m/rad]}`` where it occurs (the other joints nominal).
-    nominal_value : float
-        The same figure at the nominal stiffnesses.
-    min_disk_margin : float
-        Least disk margin of the actuator loops at the nominal (NaN if unstable there).
-    settling_time : float
-        Largest joint settling time [s] of the constraint's manoeuvre (NaN if none given or unstable).
-    feasible : bool
-        Whether the constraints hold.
-    """
-
-    parameters: dict
-    worst_case: float
-    worst_stiffness: dict
-    nominal_value: float
-    min_disk_margin: float
-    settling_time: float
-    feasible: bool
-
-
-@dataclass(frozen=True, kw_only=True)
-class JointCertificate:
-    """The tuned controller's exact stability interval on one joint against the requested range.
-
-    ``contains``: the interval (lower, upper) [N m/rad] contains ``requested`` (an end of None is
-    unbounded within the search). ``interval`` is None when the loop is unstable at the nominal.
-    """
-
-    joint: int
-    requested: tuple
-    interval: StabilityInterval | None
-    contains: bool
-
-
-@dataclass(frozen=True, kw_only=True, eq=False)
-class RobustTuning:
-    """Result of :func:`robust_tune`.
-
-    Attributes
-    ----------
-    controller : LinearController
-        The tuned controller.
-    parameters : dict
-        Its parameters ``{name: value}``.
-    objective : str
-        "damping" or "decay".
-    tuned, nominal : DesignFigures
-        The tuned and the nominal design's figures (verified on the fine grid).
-    certificate : tuple of JointCertificate
-        One per tuned joint; ``certified`` is True when every one contains its range.
-    nominal_intervals : tuple of (StabilityInterval or None)
-        The nominal design's intervals on the same truth plants.
-    history : tuple of TuningIteration
-        Every start's iterations, in start order.
-    n_evaluations : int
-        Candidates evaluated by all starts.
-    ranges : dict
-        ``{joint: (lo, hi)}`` [N m/rad] requested.
-    """
-
-    controller: LinearController
-    parameters: dict
-    objective: str
-    tuned: DesignFigures
-    nominal: DesignFigures
-    certificate: tuple
-    nominal_intervals: tuple
-    history: tuple = field(repr=False)
-    n_evaluations: int
-    ranges: dict
-
-    @property
-    def certified(self) -> bool:
-        """Every tuned joint's interval contains its requested range."""
-        return all(c.contains for c in self.certificate)
-
-    def summary(self) -> str:
-        """A plain-language account: worst cases before and after, and the certificate per joint."""
-        unit = "" if self.objective == "damping" else " 1/s"
-        label = "least damping ratio" if self.objective == "damping" else "least decay rate"
-
-        def where(f):
-            return ", ".join(f"joint {j + 1} at {s:.4g} N m/rad" for j, s in f.worst_stiffness.items())
-
-        lines = [f"Robust tuning of {self.controller.name} ({self.n_evaluations} candidates evaluated): worst-case "
-                 f"{label} {self.tuned.worst_case:.4g}{unit} ({where(self.tuned)}), nominal design "
-                 f"{self.nominal.worst_case:.4g}{unit} ({where(self.nominal)}); at the nominal stiffness "
-                 f"{self.tuned.nominal_value:.4g}{unit} tuned, {self.nominal.nominal_value:.4g}{unit} nominal design."]
-        if not self.tuned.feasible:
-            lines.append("The constraints are NOT met by the tuned controller (no feasible candidate was found).")
-        for c, iv0 in zip(self.certificate, self.nominal_intervals):
-            lo, hi = c.requested
-            if c.interval is None:
-                lines.append(f"Joint {c.joint + 1}: the tuned loop is unstable at the nominal stiffness; nothing is "
-                             f"certified.")
-                continue
-            got = _fmt_interval(c.interval)
-            before = "unstable at the nominal" if iv0 is None else _fmt_interval(iv0)
-            if c.contains:
-                lines.append(f"Joint {c.joint + 1}: certified stable on {got} N m/rad, which contains the requested "
-                             f"[{lo:.4g}, {hi:.4g}] (nominal design: {before}).")
-            else:
-                lines.append(f"Joint {c.joint + 1}: NOT certified over the requested [{lo:.4g}, {hi:.4g}] N m/rad: "
-                             f"this structure, as tuned, is stable only on {got} (the widest range achieved here; "
-                             f"nominal design: {before}).")
-        return "\n".join(lines)
-
-
-def _fmt_interval(iv: StabilityInterval) -> str:
-    lo = f"{iv.lower:.4g}" if iv.lower is not None else f"<{iv.search_range[0]:.4g} (no end found)"
-    hi = f"{iv.upper:.4g}" if iv.upper is not None else f">{iv.search_range[1]:.4g} (no end found)"
-    return f"[{lo}, {hi}]"
 
 
 # --------------------------------------------------------------------------------------------
@@ -258,23 +77,6 @@ class _Problem:
     xatol: float
 
 
-_PLANTS: dict = {}
-_PLANTS_LOCK = threading.Lock()
-
-
-def _plants_for(problem: _Problem) -> TruthPlants:
-    key = (problem.arm, problem.configuration, tuple(np.ravel(problem.n_modes_truth).tolist()), problem.lumping)
-    with _PLANTS_LOCK:
-        plants = _PLANTS.get(key)
-        if plants is None:
-            plants = TruthPlants(problem.arm, problem.configuration, n_modes=problem.n_modes_truth,
-                                 lumping=problem.lumping)
-            while len(_PLANTS) >= 4:
-                _PLANTS.pop(next(iter(_PLANTS)))
-            _PLANTS[key] = plants
-        return plants
-
-
 def _figure(z: np.ndarray, dt: float, objective: str) -> float:
     """Least damping ratio (every pole; z = 0 is infinitely damped) or least decay rate of poles z."""
     with np.errstate(divide="ignore"):
@@ -293,7 +95,8 @@ class _Evaluator:
 
     def __init__(self, problem: _Problem, *, grid_factor: int = 1):
         self.p = problem
-        self.plants = _plants_for(problem)
+        self.plants = plants_for(PlantsKey.of(problem.arm, problem.n_modes_truth, problem.configuration,
+                                              problem.lumping))
         st = problem.structure
         self.dt = float(st.dt)
         self.rows = [self.plants.output_names.index(s) for s in st.sensors]
@@ -315,7 +118,7 @@ class _Evaluator:
 
     def value(self, c: LinearController, joint: int, sigma: float, cache=False) -> float:
         Ad, Bd, Cs = self._plant(joint, sigma, cache)
-        return _figure(_eigvals(_loop_matrix(c, Ad, Bd, Cs)), self.dt, self.p.objective)
+        return _figure(closed_loop_poles(c, Ad, Bd, Cs), self.dt, self.p.objective)
 
     def worst(self, c: LinearController):
         """(worst figure, {joint: sigma} where) over all tuned joints' ranges."""
@@ -339,7 +142,7 @@ class _Evaluator:
         cons = self.p.constraints
         Ad, Bd, C = self.plants.discrete_similar(dict(self.nominal), self.dt)
         Cs = C[self.rows]
-        stable = np.max(np.abs(_eigvals(_loop_matrix(c, Ad, Bd, Cs)))) < 1.0
+        stable = np.max(np.abs(closed_loop_poles(c, Ad, Bd, Cs))) < 1.0
         dm = ts = math.nan
         if stable and cons.min_disk_margin is not None:
             try:
@@ -378,7 +181,7 @@ class _Evaluator:
         c = self.p.structure.build(params)
         w, at = self.worst(c)
         Ad, Bd, C = self.plants.discrete_similar(dict(self.nominal), self.dt)
-        v0 = _figure(_eigvals(_loop_matrix(c, Ad, Bd, C[self.rows])), self.dt, self.p.objective)
+        v0 = _figure(closed_loop_poles(c, Ad, Bd, C[self.rows]), self.dt, self.p.objective)
         dm, ts, viol = self.constraints(c)
         return DesignFigures(parameters=dict(zip(names, (float(v) for v in params))), worst_case=w,
                              worst_stiffness=at, nominal_value=v0, min_disk_margin=dm, settling_time=ts,
@@ -561,18 +364,25 @@ def robust_tune(structure, arm: Arm, *, joints, stiffness_range, n_modes_truth, 
         fine = _Evaluator(problem, grid_factor=4)  # verification on a grid four times finer
         tuned_fig, nominal_fig = fine.figures(params), fine.figures(structure.initial)
         controller = structure.build(params)
-        certs, before = [], []
-        for j, (lo, hi) in zip(joints, ranges):
-            s0 = arm.links[j].joint_stiffness
-            search = (min(1e-3, 0.5 * lo / s0), max(1e3, 2.0 * hi / s0))
-            iv = _interval(controller, arm, j, n_modes_truth, cfg, search, fine.plants)
-            before.append(_interval(nominal_controller, arm, j, n_modes_truth, cfg, search, fine.plants))
-            ok = iv is not None and (iv.lower is None or iv.lower < lo) and (iv.upper is None or iv.upper > hi)
-            certs.append(JointCertificate(joint=j, requested=(lo, hi), interval=iv, contains=bool(ok)))
+        certs, before = _certify(controller, nominal_controller, problem, fine.plants)
     return RobustTuning(controller=controller, parameters=tuned_fig.parameters, objective=objective, tuned=tuned_fig,
-                        nominal=nominal_fig, certificate=tuple(certs), nominal_intervals=tuple(before),
+                        nominal=nominal_fig, certificate=certs, nominal_intervals=before,
                         history=history, n_evaluations=sum(r["n_evaluations"] for r in runs),
                         ranges=dict(zip(joints, ranges)))
+
+
+def _certify(controller, nominal_controller, problem: _Problem, plants) -> tuple[tuple, tuple]:
+    """Per tuned joint: the certificate of the tuned controller, and the nominal design's interval."""
+    arm, certs, before = problem.arm, [], []
+    for j, (lo, hi) in zip(problem.joints, problem.ranges):
+        s0 = arm.links[j].joint_stiffness
+        search = (min(1e-3, 0.5 * lo / s0), max(1e3, 2.0 * hi / s0))
+        iv = _interval(controller, arm, j, problem.n_modes_truth, problem.configuration, search, plants)
+        before.append(_interval(nominal_controller, arm, j, problem.n_modes_truth, problem.configuration, search,
+                                plants))
+        ok = iv is not None and (iv.lower is None or iv.lower < lo) and (iv.upper is None or iv.upper > hi)
+        certs.append(JointCertificate(joint=j, requested=(lo, hi), interval=iv, contains=bool(ok)))
+    return tuple(certs), tuple(before)
 
 
 def _interval(controller, arm, joint, n_modes_truth, cfg, search, plants):

@@ -31,8 +31,7 @@ from __future__ import annotations
 
 import math
 import os
-from dataclasses import dataclass, field
-from typing import Any
+from dataclasses import dataclass
 
 import numpy as np
 import scipy.optimize
@@ -40,11 +39,15 @@ import scipy.optimize
 from ..controllers.base import LinearController
 from ..errors import ParameterError, SolverError
 from ..params import Arm
-from .evaluate import _eigvals, _loop_matrix
+from .closed_loop import check_delay, closed_loop_poles
 from .results import SweepResult
-from .sweeps import (_canon, _check_arm, _check_controller, _check_count, _hash, _limit_worker_threads, _plants_for,
-                     _run, blas_threads)
+from .sweeps.checks import check_arm, check_controller, check_count, check_seed
+from .sweeps.engine import RunOptions, SweepRequest, run
+from .sweeps.parallel import blas_threads, limit_worker_threads
+from .sweeps.spec import describe
+from .sweeps.worker import PlantsKey, plants_for
 from .truth import TruthPlants
+from .uncertain_results import RobustMargin, WorstCase
 from .uncertainty import Uncertainty
 
 __all__ = ["WorstCase", "RobustMargin", "uncertainty_monte_carlo", "worst_case", "robust_stability_margin",
@@ -65,52 +68,44 @@ def least_damping_all_poles(z: np.ndarray, dt: float) -> float:
     return float(np.min(np.where(np.isnan(zeta), 0.0, zeta)))  # s = 0 exactly (z = 1): marginal, 0
 
 
-def _evaluate(controller: LinearController, plants: TruthPlants, names, values) -> tuple[float, float]:
-    """(zeta_min, spectral radius) at the parameter values; (nan, nan) if the plant cannot be built."""
+def _evaluate(controller: LinearController, plants: TruthPlants, names, values, delay: int = 0) -> tuple[float, float]:
+    """(zeta_min, spectral radius) at the parameter values with ``delay`` samples of computation delay;
+    (nan, nan) if the plant or the loop's poles cannot be computed there (counted as failed)."""
     sample = dict(zip(names, (float(v) for v in values)))
+    rows = [plants.output_names.index(s) for s in controller.sensors]
     try:
         Ad, Bd, C = plants.discrete_similar(sample, controller.dt)
+        z = closed_loop_poles(controller, Ad, Bd, C[rows], delay=delay)
     except (SolverError, np.linalg.LinAlgError):  # e.g. the links buckle under gravity at this sample
         return math.nan, math.nan
-    rows = [plants.output_names.index(s) for s in controller.sensors]
-    z = _eigvals(_loop_matrix(controller, Ad, Bd, C[rows]))
     return least_damping_all_poles(z, controller.dt), float(np.max(np.abs(z)))
 
 
 @dataclass(frozen=True)
-class _PlantsKey:
-    """What the sweeps' worker-side truth-plant cache needs (:func:`flexctrl.robustness.sweeps._plants_for`)."""
-
-    plants_key: str
-    arm: Arm
-    n_modes_truth: Any
-    configuration: tuple
-    lumping: Any
-
-
-@dataclass(frozen=True)
 class _Task:
-    plants: _PlantsKey
+    plants: PlantsKey
     controller: LinearController
     names: tuple
     parent_pid: int
+    delay: int = 0
 
 
 def _evaluate_chunk(task: _Task, values) -> list:
     """Worker side: (zeta_min, rho) of each parameter vector in ``values``."""
     if os.getpid() != task.parent_pid:
-        _limit_worker_threads()
-    plants = _plants_for(task.plants)
+        limit_worker_threads()
+    plants = plants_for(task.plants)
     with blas_threads(1):
-        return [_evaluate(task.controller, plants, task.names, v) for v in values]
+        return [_evaluate(task.controller, plants, task.names, v, task.delay) for v in values]
 
 
 class _Problem:
     """The controller, the truth plants and the uncertainty of one analysis (validated once)."""
 
-    def __init__(self, controller, arm, uncertainty, *, n_modes_truth, configuration, lumping, executor):
-        self.controller = _check_controller(controller)
-        _check_arm(arm)
+    def __init__(self, controller, arm, uncertainty, *, n_modes_truth, configuration, lumping, executor, delay=0):
+        self.delay = check_delay(delay)
+        self.controller = check_controller(controller)
+        check_arm(arm)
         if not isinstance(uncertainty, Uncertainty):
             raise ParameterError(f"uncertainty must be a flexctrl Uncertainty, got {type(uncertainty).__name__}")
         uncertainty.check(arm)
@@ -121,13 +116,12 @@ class _Problem:
             raise ParameterError(f"the controller drives {self.controller.n_joints} joints, the arm has {arm.n_links}")
         cfg = self.controller.r0 if configuration is None else configuration
         cfg = tuple(float(v) for v in np.ravel(np.asarray(cfg, float)))
-        desc = _canon({"arm": arm, "n_modes_truth": n_modes_truth, "configuration": cfg, "lumping": lumping})
-        key = _PlantsKey(_hash(desc), arm, n_modes_truth, cfg, lumping)
+        key = PlantsKey.of(arm, n_modes_truth, cfg, lumping)
         self.arm, self.uncertainty, self.executor = arm, uncertainty, executor
         self.names = uncertainty.names
-        self.task = _Task(key, self.controller, self.names, os.getpid())
+        self.task = _Task(key, self.controller, self.names, os.getpid(), self.delay)
         with blas_threads(1):
-            self.plants = _plants_for(key)
+            self.plants = plants_for(key)
         missing = [s for s in self.controller.sensors if s not in self.plants.output_names]
         if missing:
             raise ParameterError(f"the truth plant has no output(s) {missing} the controller reads")
@@ -136,7 +130,7 @@ class _Problem:
 
     def evaluate(self, values) -> tuple[float, float]:
         self.n_evaluations += 1
-        return _evaluate(self.controller, self.plants, self.names, values)
+        return _evaluate(self.controller, self.plants, self.names, values, self.delay)
 
     def evaluate_many(self, values: np.ndarray) -> np.ndarray:
         """(zeta_min, rho) rows for each row of ``values``, on the executor if there is one (same numbers)."""
@@ -160,7 +154,7 @@ class _Problem:
 def uncertainty_monte_carlo(controller: LinearController, arm: Arm, uncertainty: Uncertainty, *, n_samples: int,
                             seed: int, n_modes_truth, configuration=None, lumping=None, margins: bool = False,
                             maneuver=None, t_final=None, torque_limit=None, executor=None, results=None,
-                            quiet: bool = False, chunk_size: int | None = None) -> SweepResult:
+                            quiet: bool = False, chunk_size: int | None = None, delay: int = 0) -> SweepResult:
     """Monte Carlo of ``controller`` over the uncertain parameters, seeded, on any executor, resumable.
 
     Parameters
@@ -180,6 +174,9 @@ def uncertainty_monte_carlo(controller: LinearController, arm: Arm, uncertainty:
     n_modes_truth, configuration, lumping, margins, maneuver, t_final, torque_limit, executor, results,
     quiet, chunk_size
         As in :func:`flexctrl.robustness.sweeps.monte_carlo`.
+    delay : int
+        Whole samples of computation delay between sampling y[k] and applying u[k] (>= 0; DESIGN
+        4.1), in every row's eigenvalues, margins and simulation; part of the results file's identity.
 
     Returns
     -------
@@ -189,76 +186,26 @@ def uncertainty_monte_carlo(controller: LinearController, arm: Arm, uncertainty:
         units); each row has one column per parameter (named as in ``uncertainty``) and the
         columns of :func:`~flexctrl.robustness.evaluate_sample`.
     """
-    controller = _check_controller(controller)
-    _check_arm(arm)
+    controller = check_controller(controller)
+    check_arm(arm)
     if not isinstance(uncertainty, Uncertainty):
         raise ParameterError(f"uncertainty must be a flexctrl Uncertainty, got {type(uncertainty).__name__}")
     uncertainty.check(arm)
-    n_samples = _check_count("n_samples", n_samples, 1)
-    if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
-        raise ParameterError(f"seed must be an integer >= 0 (a Monte Carlo must be reproducible), got {seed!r}")
-    draws = uncertainty.sample(arm, n_samples, np.random.default_rng(int(seed)))
-    return _run(kind="uncertainty", label="uncertainty_monte_carlo", controller=controller, arm=arm,
-                joints=uncertainty.names, stiffness=draws, n_modes_truth=n_modes_truth, configuration=configuration,
-                lumping=lumping, margins=margins, maneuver=maneuver, t_final=t_final, torque_limit=torque_limit,
-                shapers=None, shaper_modes="closed_loop", seed=int(seed),
-                sample_desc={"uncertainty": _canon(uncertainty), "n_samples": n_samples, "seed": int(seed)},
-                executor=executor, results=results, quiet=quiet, chunk_size=chunk_size)
+    n_samples = check_count("n_samples", n_samples, 1)
+    seed = check_seed(seed)
+    draws = uncertainty.sample(arm, n_samples, np.random.default_rng(seed))
+    request = SweepRequest(kind="uncertainty", label="uncertainty_monte_carlo", controller=controller, arm=arm,
+                           joints=uncertainty.names, stiffness=draws, n_modes_truth=n_modes_truth,
+                           configuration=configuration, lumping=lumping, margins=margins, maneuver=maneuver,
+                           t_final=t_final, torque_limit=torque_limit, seed=seed,
+                           sample_desc={"uncertainty": describe(uncertainty), "n_samples": n_samples, "seed": seed},
+                           delay=check_delay(delay))
+    return run(request, RunOptions(executor=executor, results=results, quiet=quiet, chunk_size=chunk_size))
 
 
 # --------------------------------------------------------------------------------------------
 # Worst case in a box
 # --------------------------------------------------------------------------------------------
-
-
-@dataclass(frozen=True, kw_only=True)
-class WorstCase:
-    """The least-damped parameter set found in the box B(k) (module docstring).
-
-    Attributes
-    ----------
-    parameters : dict of str to float
-        ``{name: value}`` of the worst case, in the parameters' SI units.
-    values : numpy.ndarray, shape (n,)
-        The same, ordered as ``uncertainty.names``.
-    least_damping : float
-        zeta_min there [-] (all poles; < 0 means unstable).
-    stable : bool
-        Whether the loop is stable there (zeta_min > 0, equivalently spectral radius < 1).
-    spectral_radius : float
-        Of the sampled closed loop there [-].
-    scale : float
-        k of the box searched.
-    lower, upper : numpy.ndarray, shape (n,)
-        The box B(k).
-    on_boundary : tuple of bool
-        Per parameter: whether the worst case sits on a face of the box (within 1e-9 of its width).
-    monte_carlo_least_damping : float
-        The least zeta_min among the Monte Carlo samples (the worst case is never above it).
-    n_samples : int
-        Monte Carlo samples evaluated (uniform draws, vertices and the nominal).
-    n_starts : int
-        Local optimisations run.
-    n_evaluations : int
-        Evaluations in all (samples and optimiser).
-    n_failed : int
-        Evaluations whose truth plant could not be built (e.g. buckling under gravity); not candidates.
-    """
-
-    parameters: dict
-    values: np.ndarray = field(repr=False)
-    least_damping: float
-    stable: bool
-    spectral_radius: float
-    scale: float
-    lower: np.ndarray = field(repr=False)
-    upper: np.ndarray = field(repr=False)
-    on_boundary: tuple
-    monte_carlo_least_damping: float
-    n_samples: int
-    n_starts: int
-    n_evaluations: int
-    n_failed: int
 
 
 def _box_candidates(lo, hi, p0, n_samples, rng, vertices):
@@ -333,18 +280,18 @@ def _search(problem: _Problem, scale, *, n_samples, n_starts, seed, vertices, ma
 
 
 def _check_search_options(n_samples, n_starts, seed, max_evaluations, vertices):
-    _check_count("n_samples", n_samples, 0)
-    _check_count("n_starts", n_starts, 0)
-    _check_count("max_evaluations", max_evaluations, 1)
-    if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
-        raise ParameterError(f"seed must be an integer >= 0, got {seed!r}")
+    check_count("n_samples", n_samples, 0)
+    check_count("n_starts", n_starts, 0)
+    check_count("max_evaluations", max_evaluations, 1)
+    check_seed(seed, "the same seed gives the same result")
     if not isinstance(vertices, bool):
         raise ParameterError(f"vertices must be True or False, got {vertices!r}")
 
 
 def worst_case(controller: LinearController, arm: Arm, uncertainty: Uncertainty, *, n_modes_truth,
                scale: float = 1.0, n_samples: int = 64, n_starts: int = 3, seed: int = 0, vertices: bool = True,
-               max_evaluations: int = 200, configuration=None, lumping=None, executor=None) -> WorstCase:
+               max_evaluations: int = 200, configuration=None, lumping=None, executor=None,
+               delay: int = 0) -> WorstCase:
     """The parameter set in the box with the least damping ratio (or the first loss of stability).
 
     Parameters
@@ -375,6 +322,8 @@ def worst_case(controller: LinearController, arm: Arm, uncertainty: Uncertainty,
         As in the sweeps (default configuration: the controller's design point).
     executor : concurrent.futures.Executor, optional
         Evaluates the Monte Carlo samples (the local searches run in this process).
+    delay : int
+        Whole samples of computation delay of the loop (>= 0; DESIGN 4.1).
 
     Returns
     -------
@@ -385,7 +334,7 @@ def worst_case(controller: LinearController, arm: Arm, uncertainty: Uncertainty,
     if not (isinstance(scale, (int, float, np.floating)) and math.isfinite(scale) and scale >= 0):
         raise ParameterError(f"scale must be a finite box scale k >= 0, got {scale!r}")
     problem = _Problem(controller, arm, uncertainty, n_modes_truth=n_modes_truth, configuration=configuration,
-                       lumping=lumping, executor=executor)
+                       lumping=lumping, executor=executor, delay=delay)
     with blas_threads(1):  # small matrices: BLAS threads cost more than they give (and set once, not per call)
         return _search(problem, float(scale), n_samples=int(n_samples), n_starts=int(n_starts), seed=int(seed),
                        vertices=vertices, max_evaluations=int(max_evaluations))
@@ -394,48 +343,6 @@ def worst_case(controller: LinearController, arm: Arm, uncertainty: Uncertainty,
 # --------------------------------------------------------------------------------------------
 # Robust stability margin
 # --------------------------------------------------------------------------------------------
-
-
-@dataclass(frozen=True, kw_only=True)
-class RobustMargin:
-    """The largest box scale k for which the loop stays stable (module docstring).
-
-    Attributes
-    ----------
-    margin : float
-        k*, the lower end of the final bracket: the largest scale whose box's worst case was found
-        stable [-]. ``k_max`` if no destabilising set was found up to it (then ``margin_upper`` is inf).
-    margin_upper : float
-        The upper end: the box scale of the first loss of stability found (the destabilising
-        set's own scale) [-]; inf if none was found within ``k_max``.
-    parameters : dict of str to float or None
-        The destabilising parameter set at ``margin_upper`` (on the boundary of that box), or None.
-    values : numpy.ndarray or None
-        The same, ordered as ``uncertainty.names``.
-    worst_case : WorstCase
-        The worst case inside B(margin) (stable).
-    covers_stated_ranges : bool
-        Whether margin >= 1: the loop is robustly stable over the stated ranges.
-    statement : str
-        That conclusion in words.
-    k_max : float
-        The largest scale searched.
-    rtol : float
-        Relative width of the final bracket.
-    n_evaluations : int
-        Truth-plant evaluations in all.
-    """
-
-    margin: float
-    margin_upper: float
-    parameters: dict | None
-    values: np.ndarray | None = field(repr=False)
-    worst_case: WorstCase = field(repr=False)
-    covers_stated_ranges: bool
-    statement: str
-    k_max: float
-    rtol: float
-    n_evaluations: int
 
 
 def _first_crossing(problem: _Problem, v_unstable, *, xtol: float = 1e-13) -> np.ndarray:
@@ -467,7 +374,7 @@ def _first_crossing(problem: _Problem, v_unstable, *, xtol: float = 1e-13) -> np
 def robust_stability_margin(controller: LinearController, arm: Arm, uncertainty: Uncertainty, *, n_modes_truth,
                             k_max: float = 4.0, rtol: float = 1e-6, n_samples: int = 64, n_starts: int = 3,
                             seed: int = 0, vertices: bool = True, max_evaluations: int = 200, configuration=None,
-                            lumping=None, executor=None, max_iterations: int = 60) -> RobustMargin:
+                            lumping=None, executor=None, max_iterations: int = 60, delay: int = 0) -> RobustMargin:
     """The largest scale k of the box around the nominal for which the loop stays stable.
 
     Bisection on k in [0, ``k_max``]; at each k the worst case in B(k) (:func:`worst_case`) decides
@@ -484,7 +391,7 @@ def robust_stability_margin(controller: LinearController, arm: Arm, uncertainty:
         Worst-case searches at most.
     n_samples, n_starts, seed, vertices, max_evaluations
         Of each worst-case search (see :func:`worst_case`).
-    n_modes_truth, configuration, lumping, executor
+    n_modes_truth, configuration, lumping, executor, delay
         As in :func:`worst_case`.
 
     Returns
@@ -497,13 +404,13 @@ def robust_stability_margin(controller: LinearController, arm: Arm, uncertainty:
         If the loop is unstable at the nominal (it has no margin), or for bad options.
     """
     _check_search_options(n_samples, n_starts, seed, max_evaluations, vertices)
-    _check_count("max_iterations", max_iterations, 1)
+    check_count("max_iterations", max_iterations, 1)
     if not (isinstance(k_max, (int, float, np.floating)) and math.isfinite(k_max) and k_max > 0):
         raise ParameterError(f"k_max must be a finite box scale > 0, got {k_max!r}")
     if not (isinstance(rtol, (int, float, np.floating)) and 0 < rtol <= 0.1):
         raise ParameterError(f"rtol must be in (0, 0.1], got {rtol!r}")
     problem = _Problem(controller, arm, uncertainty, n_modes_truth=n_modes_truth, configuration=configuration,
-                       lumping=lumping, executor=executor)
+                       lumping=lumping, executor=executor, delay=delay)
     with blas_threads(1):
         return _margin(problem, k_max=float(k_max), rtol=float(rtol), max_iterations=int(max_iterations),
                        opts=dict(n_samples=int(n_samples), n_starts=int(n_starts), seed=int(seed), vertices=vertices,
