@@ -81,7 +81,8 @@ def closed_loop_matrix(controller: LinearController, Ad: np.ndarray, Bd: np.ndar
     Cs) with ``delay`` samples of computation delay (the fast path of the robustness sweeps).
 
     [[Ad + Bd Dc_y Cs, Bd Cc], [Bc_y Cs, Ac]], assembled in place in Fortran order, so LAPACK's
-    eigenvalue routines take it without a copy (~10 us of a ~270 us sample at 40 states). Where
+    eigenvalue routines take it without a copy (measured: 258 us for matrix and dgeev at 40 states,
+    266 us stacked in C order and copied by LAPACK's wrapper). Where
     the products overflow (gains of 1e308, say) the entries are inf or NaN, without a warning:
     eigenvalue routines refuse such a matrix (``_eigvals`` raises ``LinAlgError`` saying so).
     """

@@ -18,9 +18,9 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..controllers.base import LinearController
-from ..errors import ParameterError
+from ..errors import ParameterError, SolverError
 from .closed_loop import check_delay, closed_loop_poles
-from .truth import TruthPlants
+from .truth import TruthPlants, plants_for_controller
 
 __all__ = ["StabilityInterval", "spectral_radius", "stability_interval"]
 
@@ -171,21 +171,27 @@ def stability_interval(controller: LinearController, arm, *, joint: int, n_modes
     ------
     ParameterError
         Bad joint, range not containing the nominal, or an unstable nominal loop.
+    SolverError
+        The loop's poles cannot be computed at a stiffness searched (its matrix overflows, e.g.
+        gains of 1e308).
     """
     delay = check_delay(delay)
     lo_f, hi_f = _check_arguments(controller, arm, joint, search_range, growth, rtol)
     s0 = arm.links[joint].joint_stiffness
-    if plants is None:
-        cfg = controller.r0 if configuration is None else configuration
-        plants = TruthPlants(arm, cfg, n_modes=n_modes_truth, lumping=lumping)
-    missing = [s for s in controller.sensors if s not in plants.output_names]
-    if missing:
-        raise ParameterError(f"the truth plant has no output(s) {missing}")
+    plants = plants_for_controller(controller, arm, n_modes_truth=n_modes_truth, configuration=configuration,
+                                   lumping=lumping, plants=plants)
+
+    def rho(sigma):
+        try:
+            return spectral_radius(controller, plants, {joint: sigma}, delay=delay)
+        except np.linalg.LinAlgError as exc:  # an overflowed loop matrix: a failed computation, not "unstable"
+            raise SolverError(f"stability_interval: the closed loop's poles cannot be computed at joint "
+                              f"{joint + 1} stiffness {sigma:g} N m/rad ({exc})") from None
 
     def stable(sigma):
-        return spectral_radius(controller, plants, {joint: sigma}, delay=delay) < 1.0
+        return rho(sigma) < 1.0
 
-    rho0 = spectral_radius(controller, plants, {joint: s0}, delay=delay)
+    rho0 = rho(s0)
     if not rho0 < 1.0:
         raise ParameterError(
             f"the closed loop is unstable at the nominal stiffness {s0:g} N m/rad (spectral radius {rho0:.6g}"

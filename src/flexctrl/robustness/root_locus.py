@@ -21,7 +21,7 @@ import numpy as np
 from ..controllers.base import LinearController
 from ..errors import ParameterError
 from .closed_loop import check_delay, closed_loop_matrix, delay_augmented
-from .truth import TruthPlants
+from .truth import TruthPlants, plants_for_controller
 
 __all__ = ["RootLocus", "stiffness_root_locus"]
 
@@ -158,12 +158,8 @@ def stiffness_root_locus(controller: LinearController, arm, *, joint: int, stiff
     """
     lo, hi = _check(controller, arm, joint, stiffness_range, n_points, rtol)
     d = check_delay(delay)
-    if plants is None:
-        cfg = controller.r0 if configuration is None else configuration
-        plants = TruthPlants(arm, cfg, n_modes=n_modes_truth, lumping=lumping)
-    missing = [s for s in controller.sensors if s not in plants.output_names]
-    if missing:
-        raise ParameterError(f"the truth plant has no output(s) {missing}; it has {list(plants.output_names)}")
+    plants = plants_for_controller(controller, arm, n_modes_truth=n_modes_truth, configuration=configuration,
+                                   lumping=lumping, plants=plants)
     rows = [plants.output_names.index(s) for s in controller.sensors]
     dt = controller.dt
 

@@ -76,8 +76,22 @@ def _check_params(structure, params) -> np.ndarray:
     return p
 
 
+class _Bounded:
+    """The search box of a structure: :attr:`lower` and :attr:`upper` from its ``bounds`` and ``span``."""
+
+    @property
+    def lower(self) -> np.ndarray:
+        """Lower bounds, ordered as :attr:`names`."""
+        return _resolve_bounds(self.names, self.initial, self.bounds, self.span)[0]
+
+    @property
+    def upper(self) -> np.ndarray:
+        """Upper bounds, ordered as :attr:`names`."""
+        return _resolve_bounds(self.names, self.initial, self.bounds, self.span)[1]
+
+
 @dataclass(frozen=True, kw_only=True)
-class PDStructure:
+class PDStructure(_Bounded):
     """Collocated joint PD with free gains kp_i [N m/rad], kd_i [N m s/rad] (all joints).
 
     Parameters
@@ -132,16 +146,6 @@ class PDStructure:
     def initial(self) -> np.ndarray:
         """The nominal design's parameters, ordered as :attr:`names`."""
         return np.array(self.kp + self.kd)
-
-    @property
-    def lower(self) -> np.ndarray:
-        """Lower bounds, ordered as :attr:`names`."""
-        return _resolve_bounds(self.names, self.initial, self.bounds, self.span)[0]
-
-    @property
-    def upper(self) -> np.ndarray:
-        """Upper bounds, ordered as :attr:`names`."""
-        return _resolve_bounds(self.names, self.initial, self.bounds, self.span)[1]
 
     @property
     def sensors(self) -> tuple:
@@ -229,7 +233,7 @@ def _lq_build(s, p: np.ndarray, noise: bool) -> LinearController:
 
 
 @dataclass(frozen=True, kw_only=True)
-class LQRStructure:
+class LQRStructure(_Bounded):
     """LQR/LQI weights on the design model, closed through a fixed Kalman filter.
 
     Parameters
@@ -295,16 +299,6 @@ class LQRStructure:
     def initial(self) -> np.ndarray:
         """The nominal design's parameters, ordered as :attr:`names`."""
         return _lq_initial(self, self._noise)
-
-    @property
-    def lower(self) -> np.ndarray:
-        """Lower bounds, ordered as :attr:`names`."""
-        return _resolve_bounds(self.names, self.initial, self.bounds, self.span)[0]
-
-    @property
-    def upper(self) -> np.ndarray:
-        """Upper bounds, ordered as :attr:`names`."""
-        return _resolve_bounds(self.names, self.initial, self.bounds, self.span)[1]
 
     def build(self, params) -> LinearController:
         """The LQI/LQG controller with weights ``params`` (ordered as :attr:`names`).

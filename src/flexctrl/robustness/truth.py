@@ -54,7 +54,7 @@ from ..models.lumping import lumped_tip_bodies
 from ..params import Arm, dimensionless_groups
 from .uncertainty import PARAMETER_KINDS, _parse, with_parameters
 
-__all__ = ["TruthPlants", "with_joint_stiffness"]
+__all__ = ["TruthPlants", "with_joint_stiffness", "plants_for_controller"]
 
 
 def _validate(arm: Arm, stiffness: dict) -> None:
@@ -461,3 +461,16 @@ class TruthPlants:
     def nominal_arm_dynamics(self):
         """Nonlinear truth dynamics at the nominal stiffness."""
         return arm_dynamics(self.arm, n_modes=self.n_modes, lumping=self.lumping)
+
+
+def plants_for_controller(controller, arm: Arm, *, n_modes_truth, configuration=None, lumping=None,
+                          plants: TruthPlants | None = None) -> TruthPlants:
+    """``plants`` (or new truth plants of ``arm`` at ``configuration``, default the controller's design
+    point ``controller.r0``), checked to have every sensor ``controller`` reads (ParameterError if not)."""
+    if plants is None:
+        cfg = controller.r0 if configuration is None else configuration
+        plants = TruthPlants(arm, cfg, n_modes=n_modes_truth, lumping=lumping)
+    missing = [s for s in controller.sensors if s not in plants.output_names]
+    if missing:
+        raise ParameterError(f"the truth plant has no output(s) {missing}; it has {list(plants.output_names)}")
+    return plants
