@@ -263,7 +263,7 @@ def test_sweep_flags_agree_with_closed_loop_poles(sweep_lqi, lqi, plants):
 
 
 @pytest.mark.parametrize("delay", [0, 1])
-def test_lean_loop_matrix_equals_closed_loop_matrix(plants, lqi, pd, delay):
+def test_closed_loop_matrix_is_python_controls_interconnection(plants, lqi, pd, delay):
     """The sweeps' loop matrix is python-control's interconnection of the plant and controller systems.
 
     Reference built here with ``control.feedback`` (positive feedback: the controller's y -> u map

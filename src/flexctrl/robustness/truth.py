@@ -54,36 +54,7 @@ from ..models.lumping import lumped_tip_bodies
 from ..params import Arm, dimensionless_groups
 from .uncertainty import PARAMETER_KINDS, _parse, with_parameters
 
-__all__ = ["TruthPlants", "with_joint_stiffness", "zoh"]
-
-
-def zoh(A: np.ndarray, B: np.ndarray, dt: float, *, n_q: int | None = None, velocity_scale: float | None = None):
-    """Zero-order-hold discretisation (Ad, Bd) of x' = A x + B u over dt [s].
-
-    ``expm([[A, B], [0, 0]] dt)``; for a second-order model (x = [q; q'], ``n_q`` positions) the
-    velocities are first scaled by ``velocity_scale`` (a diagonal similarity, exact), which
-    balances the block matrix (norm ~omega dt instead of omega^2 dt, so fewer squarings).
-    """
-    n, m = B.shape
-    E = np.zeros((n + m, n + m))
-    c = float(velocity_scale) if (n_q is not None and velocity_scale) else None
-    E[:n, :n] = A
-    E[:n, n:] = B
-    if c is not None:
-        # z = T x, T = diag(I, I / c): T A T^-1 and T B
-        E[:n_q, n_q:n] *= c
-        E[n_q:n, :n_q] /= c
-        E[n_q:n, n:] /= c
-    return _unscale(scipy.linalg.expm(E * dt), n, n_q, c)
-
-
-def _unscale(F, n, n_q, c):
-    Ad, Bd = F[:n, :n].copy(), F[:n, n:].copy()
-    if c is not None:
-        Ad[:n_q, n_q:] /= c
-        Ad[n_q:, :n_q] *= c
-        Bd[n_q:] *= c
-    return Ad, Bd
+__all__ = ["TruthPlants", "with_joint_stiffness", "plants_for_controller"]
 
 
 def _validate(arm: Arm, stiffness: dict) -> None:
@@ -490,3 +461,16 @@ class TruthPlants:
     def nominal_arm_dynamics(self):
         """Nonlinear truth dynamics at the nominal stiffness."""
         return arm_dynamics(self.arm, n_modes=self.n_modes, lumping=self.lumping)
+
+
+def plants_for_controller(controller, arm: Arm, *, n_modes_truth, configuration=None, lumping=None,
+                          plants: TruthPlants | None = None) -> TruthPlants:
+    """``plants`` (or new truth plants of ``arm`` at ``configuration``, default the controller's design
+    point ``controller.r0``), checked to have every sensor ``controller`` reads (ParameterError if not)."""
+    if plants is None:
+        cfg = controller.r0 if configuration is None else configuration
+        plants = TruthPlants(arm, cfg, n_modes=n_modes_truth, lumping=lumping)
+    missing = [s for s in controller.sensors if s not in plants.output_names]
+    if missing:
+        raise ParameterError(f"the truth plant has no output(s) {missing}; it has {list(plants.output_names)}")
+    return plants
