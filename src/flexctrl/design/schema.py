@@ -107,8 +107,12 @@ SCHEMA = Section("A flexctrl design.", {
         "name": Field("str", "label in the report", required=True),
         "type": Field("str", "controller type", required=True, choices=("pd", "lqg", "lqi", "mpc", "nmpc")),
         "dt": Field("float", "sample period", "s", required=True, **_POS),
-        "kp": Field("float_or_floats", "pd: proportional gains", "N m/rad", **_NONNEG),
-        "kd": Field("float_or_floats", "pd: derivative gains", "N m s/rad", **_NONNEG),
+        # the bound keeps the sampled loop's matrices finite (kp = 1e308 overflowed them); 1e15 is
+        # far beyond any actuator and still lets a design force a divergence on purpose
+        "kp": Field("float_or_floats", "pd: proportional gains (at most 1e15)", "N m/rad", **_NONNEG,
+                    maximum=1e15),
+        "kd": Field("float_or_floats", "pd: derivative gains (at most 1e15)", "N m s/rad", **_NONNEG,
+                    maximum=1e15),
         "rate_filter": Field("float", "pd: cut-off of a first-order low-pass on each measured joint rate "
                              "(absent: unfiltered)", "rad/s", **_POS),
         "Q": Field("table", "lqg/lqi/mpc: output weights {output name = weight}"),

@@ -74,6 +74,8 @@ def _robustness_files(r) -> dict:
         return {}
     files = {names.root_locus(label): png_bytes(plot_root_locus(loc)) for label, loc in rb.loci.items()}
     for label, res in rb.studies.items():
+        if not names.has_study_figure(res):
+            continue
         fig = rplots.plot_metrics(res, title=label) if rb.spec.kind == "sweep" else \
             rplots.plot_monte_carlo(res, title=label)
         files[names.study(label)] = png_bytes(fig)

@@ -320,8 +320,12 @@ def _study(r) -> list:
           table(["controller", "samples", "fraction stable", "least damping p5", "least damping p50"], rows), ""]
     if names.has_comparison(r):
         md += [f"![robustness comparison]({names.ROBUSTNESS_COMPARISON})", ""]
-    for label in rb.studies:
-        md += [f"![{label}]({names.study(label)})", ""]
+    for label, res in rb.studies.items():
+        if names.has_study_figure(res):
+            md += [f"![{label}]({names.study(label)})", ""]
+        else:
+            md += [f"{label}: every sample's computation failed ({int(res.failed.sum())} of {res.n_samples}; the "
+                   "reasons are in its results file), so there is nothing to plot.", ""]
     return md
 
 

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from .encode import slug
 
-__all__ = ["COMPARISON", "ROBUSTNESS_COMPARISON", "seed", "response", "timeseries", "singular_values", "loop_gains",
+__all__ = ["COMPARISON", "ROBUSTNESS_COMPARISON", "seed", "has_study_figure", "response", "timeseries", "singular_values", "loop_gains",
            "root_locus", "study", "has_comparison"]
 
 COMPARISON = "comparison.png"
@@ -44,6 +44,11 @@ def root_locus(label: str) -> str:
 def study(label: str) -> str:
     """One loop's sweep or Monte Carlo figure."""
     return f"robustness_{slug(label)}.png"
+
+
+def has_study_figure(result) -> bool:
+    """Whether a study's results have a sample to plot (a sample whose computation failed has none)."""
+    return bool(result.n_samples) and not bool(result.failed.all())
 
 
 def has_comparison(report) -> bool:
