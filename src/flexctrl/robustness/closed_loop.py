@@ -22,6 +22,7 @@ from scipy.linalg.lapack import dgeev as _dgeev
 
 from ..controllers.base import LinearController, sensor_rows
 from ..errors import ParameterError
+from ..models.discretize import zoh
 from ..models.linearize import CoupledModel
 
 __all__ = ["closed_loop", "closed_loop_matrix", "closed_loop_poles", "closed_loop_modes", "delay_augmented"]
@@ -155,7 +156,7 @@ def closed_loop(controller: LinearController, plant: CoupledModel, *, delay: int
     if ss.ninputs != controller.n_joints:
         raise ParameterError(f"controller drives {controller.n_joints} joints, the plant has {ss.ninputs}")
     rows = sensor_rows(ss, controller.sensors)
-    d = control.c2d(ss, controller.dt, method="zoh")
+    d = zoh(ss, controller.dt)
     Ad, Bd, C = delay_augmented(np.asarray(d.A), np.asarray(d.B), np.asarray(ss.C), d_samples)
     Cs = C[rows]
     ny = len(rows)

@@ -44,6 +44,7 @@ import scipy.optimize
 
 from ..controllers.base import LinearController, sensor_rows
 from ..errors import ParameterError
+from ..models.discretize import zoh
 from ..models.linearize import CoupledModel
 from .closed_loop import closed_loop_matrix, delay_augmented
 from .evaluate import loop_at_input
@@ -233,7 +234,7 @@ def _sampled_plant(controller, plant, delay):
         raise ParameterError("plant must be strictly proper (D = 0): a sampled plant with feedthrough and a "
                              "controller with feedthrough form an algebraic loop")
     rows = sensor_rows(ss, controller.sensors)
-    d = control.c2d(ss, controller.dt, method="zoh")
+    d = zoh(ss, controller.dt)
     Ad, Bd, C = delay_augmented(np.asarray(d.A), np.asarray(d.B), np.asarray(ss.C), delay)
     return Ad, Bd, C[rows], np.linalg.eigvals(np.asarray(ss.A))
 
