@@ -495,10 +495,14 @@ def test_running_state_reproduces_batch_shaping():
         batch = s.shape(t, r, r0=[0.5, -1.0])
         state = s.start(r0=[0.5, -1.0])
         assert isinstance(state, ShaperState)
-        online = np.array([state.step(tk, rk) for tk, rk in zip(t, r)])
-        np.testing.assert_allclose(online, batch, atol=1e-12)
-    # the buffer only holds about the last duration of samples
-    assert state._t[-1] - state._t[0] <= s.duration + 70 * 0.05
+        online = []
+        for tk, rk in zip(t, r):
+            step = s.step(state, tk, rk)
+            online.append(step.r)
+            state = step.state
+        np.testing.assert_allclose(np.array(online), batch, atol=1e-12)
+        # the buffer holds the last sample at or before t - t_N and the later ones, no more
+        assert state.times[0] <= t[-1] - s.duration < state.times[1]
     # the shaper itself is untouched and immutable
     with pytest.raises(dataclasses.FrozenInstanceError):
         s.kind = "x"  # type: ignore[misc]
@@ -509,10 +513,10 @@ def test_running_state_reproduces_batch_shaping():
 
 
 def test_running_state_rejects_time_going_backwards():
-    state = input_shaper("zv", omega=1.0).start(0.0)
-    state.step(0.0, 1.0)
+    s = input_shaper("zv", omega=1.0)
+    state = s.step(s.start(0.0), 0.0, 1.0).state
     with pytest.raises(ParameterError, match="t must increase"):
-        state.step(0.0, 1.0)
+        s.step(state, 0.0, 1.0)
 
 
 # ------------------------------------------------------------------------------------------

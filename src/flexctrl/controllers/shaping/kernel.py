@@ -1,0 +1,73 @@
+r"""The residual-vibration kernel every shaper computation shares, with its gradient.
+
+For impulses :math:`A_k` at nondimensional times :math:`\theta_k` (ascending, last
+:math:`\theta_N`) and a mode of relative frequency :math:`r` and damping ratio :math:`\zeta`,
+
+.. math:: Z(r, \zeta) = \sum_k A_k\, e^{\zeta r (\theta_k - \theta_N)}\, e^{i r\sqrt{1-\zeta^2}\,\theta_k},
+
+and the percentage residual vibration is :math:`V = |Z|` (Singer & Seering 1990, written with the
+decay referred to the last impulse so that no exponential exceeds 1). The same kernel serves the
+analysis of a shaper in seconds and rad/s (:math:`\theta = t`, :math:`r = \omega`) and the
+numerical designs in nondimensional time :math:`\theta = \omega_{ref} t`,
+:math:`r = \omega/\omega_{ref}`.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+__all__: list[str] = []
+
+
+def _kernel(theta: np.ndarray, r: np.ndarray, zeta: np.ndarray) -> np.ndarray:
+    """E[..., k] = exp(zeta r (theta_k - theta_N)) exp(i r sqrt(1 - zeta^2) theta_k).
+
+    ``r`` and ``zeta`` broadcast against each other (any shape); the result has their shape plus
+    a last axis of length ``theta.size``, so ``_kernel(theta, r, zeta) @ amplitudes`` is Z.
+    """
+    rr = r[..., None]
+    zz = zeta[..., None]
+    with np.errstate(over="ignore", under="ignore"):
+        return np.exp(zz * rr * (theta - theta[-1])) * np.exp(1j * rr * np.sqrt(1 - zz * zz) * theta)
+
+
+def _kernel_grad(x: np.ndarray, m: int, r: np.ndarray, zeta: np.ndarray, q: int = 0,
+                 scale: float = 1.0) -> tuple[np.ndarray, np.ndarray]:
+    """G_j = sum_k A_k (theta_k/scale)^q E_jk and dG_j/dx, x = [A (m), delta (m-1)]."""
+    amps = x[:m]
+    theta = np.concatenate([[0.0], np.cumsum(x[m:])])
+    e = _kernel(theta, r, zeta)
+    p = (theta / scale) ** q
+    g = e @ (amps * p)
+    s = (r * (zeta + 1j * np.sqrt(1 - zeta * zeta)))[:, None]
+    # d/dtheta_k of the k-th term
+    dp = q * theta ** max(q - 1, 0) / scale**q if q > 0 else np.zeros_like(theta)
+    dth = e * amps * (dp + p * s)
+    dth[:, -1] -= (r * zeta) * g  # the reference time theta_N moves every decay factor
+    d_a = e * p
+    # theta_k = sum_{l <= k} delta_l  ->  d/d delta_l = sum_{k >= l} d/d theta_k
+    d_delta = np.cumsum(dth[:, ::-1], axis=1)[:, ::-1][:, 1:]
+    return g, np.hstack([d_a, d_delta])
+
+
+def _cluster(theta: np.ndarray, amps: np.ndarray, gap: float) -> tuple[np.ndarray, np.ndarray]:
+    keep = amps > 1e-9
+    theta, amps = theta[keep], amps[keep]
+    out_t: list[float] = []
+    out_a: list[float] = []
+    gt, ga = [theta[0]], [amps[0]]
+    for t, a in zip(theta[1:], amps[1:]):
+        if t - gt[-1] < gap:
+            gt.append(t)
+            ga.append(a)
+        else:
+            out_t.append(float(np.dot(gt, ga) / sum(ga)))
+            out_a.append(float(sum(ga)))
+            gt, ga = [t], [a]
+    out_t.append(float(np.dot(gt, ga) / sum(ga)))
+    out_a.append(float(sum(ga)))
+    th = np.array(out_t)
+    th -= th[0]
+    a = np.array(out_a)
+    return th, a / a.sum()
+
