@@ -108,6 +108,18 @@ nav:
           - flexctrl.controllers.lqr: api/flexctrl.controllers.lqr.md
           - flexctrl.controllers.hinf: api/flexctrl.controllers.hinf.md
           - flexctrl.controllers.shaping: api/flexctrl.controllers.shaping.md
+          - flexctrl.controllers.shaping.validation: api/flexctrl.controllers.shaping.validation.md
+          - flexctrl.controllers.shaping.kernel: api/flexctrl.controllers.shaping.kernel.md
+          - flexctrl.controllers.shaping.zv: api/flexctrl.controllers.shaping.zv.md
+          - flexctrl.controllers.shaping.ei: api/flexctrl.controllers.shaping.ei.md
+          - flexctrl.controllers.shaping.band: api/flexctrl.controllers.shaping.band.md
+          - flexctrl.controllers.shaping.simultaneous: api/flexctrl.controllers.shaping.simultaneous.md
+          - flexctrl.controllers.shaping.factory: api/flexctrl.controllers.shaping.factory.md
+          - flexctrl.controllers.shaping.core: api/flexctrl.controllers.shaping.core.md
+          - flexctrl.controllers.shaping.online: api/flexctrl.controllers.shaping.online.md
+          - flexctrl.controllers.shaping.convolution: api/flexctrl.controllers.shaping.convolution.md
+          - flexctrl.controllers.shaping.verify: api/flexctrl.controllers.shaping.verify.md
+          - flexctrl.controllers.shaping.plots: api/flexctrl.controllers.shaping.plots.md
           - flexctrl.controllers.shaping_plots: api/flexctrl.controllers.shaping_plots.md
           - flexctrl.controllers.mpc: api/flexctrl.controllers.mpc.md
           - flexctrl.controllers.nmpc: api/flexctrl.controllers.nmpc.md

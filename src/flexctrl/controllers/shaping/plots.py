@@ -1,4 +1,4 @@
-r"""Plots for input shapers (kept apart from :mod:`flexctrl.controllers.shaping`: compute first,
+r"""Plots for input shapers (kept apart from the designs and analysis: compute first,
 plot separately).
 
 Only :func:`plot_sensitivity` lives here. It never calls :func:`matplotlib.pyplot.show`; it
