@@ -26,7 +26,7 @@ from .band import _cached_band_design
 from .convolution import _convolve_arrays
 from .core import InputShaper
 from .ei import _EI_SPEC, _ei_branch, _ei_shaper_arrays
-from .simultaneous import _zero_design
+from .simultaneous import _check_decay_spread, _zero_design
 from .validation import (_DEFAULT_VTOL, _METHODS, _ZV_ORDER, _check_kind, _check_options,
                          _check_vtol, _modes, _scalar_or_tuple, _si_bands)
 from .verify import _verify
@@ -73,7 +73,11 @@ def input_shaper(kind: str, *, omega: Any, zeta: Any = 0.0, **options: Any) -> I
             :math:`\omega(1 - I/2, 1 + I/2)`; scalar or one per mode.
         ``method`` : {"convolve", "simultaneous"}
             Multi-mode design (ignored for one mode): convolve single-mode shapers
-            (default) or design for all modes at once.
+            (default) or design for all modes at once. A simultaneous ZV-family design
+            needs the modes' decay rates :math:`\zeta_j\omega_j` to spread by at most
+            :math:`D = \tfrac12(\max - \min)\,T_{conv} \le 18` over the convolved duration
+            :math:`T_{conv}` [s] (:mod:`~flexctrl.controllers.shaping.simultaneous`); one mode,
+            or modes of similar decay, work at any admissible damping.
 
     Returns
     -------
@@ -89,8 +93,9 @@ def input_shaper(kind: str, *, omega: Any, zeta: Any = 0.0, **options: Any) -> I
     flexctrl.errors.ParameterError
         Unknown kind (with a suggestion) or option, omega not > 0 / not finite, zeta outside
         [0, 1), vtol outside (0, 0.5], inconsistent SI band, a damping ratio for which the
-        EI-family design does not exist, or one so close to 1 that a ZV-family amplitude
-        underflows.
+        EI-family design does not exist, one so close to 1 that a ZV-family amplitude
+        underflows, or (``method="simultaneous"``, ZV family) modes whose decay rates differ
+        too much for the joint design.
     flexctrl.errors.SolverError
         A numerical design failed.
 
@@ -167,6 +172,7 @@ def _simultaneous(k: str, omegas: list[float], zetas: list[float],
     w_ref = min(omegas)
     if k in _ZV_ORDER:
         conv = input_shaper(k, omega=omegas, zeta=zetas, method="convolve")
+        _check_decay_spread(k, omegas, zetas, conv.duration)
         theta, amps, info = _zero_design([(w / w_ref, z) for w, z in zip(omegas, zetas)],
                                          _ZV_ORDER[k], conv.duration * w_ref)
         info["grid_lp_duration"] = info.pop("lp_duration_nondim") / w_ref

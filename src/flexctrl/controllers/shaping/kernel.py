@@ -31,23 +31,25 @@ def _kernel(theta: np.ndarray, r: np.ndarray, zeta: np.ndarray) -> np.ndarray:
         return np.exp(zz * rr * (theta - theta[-1])) * np.exp(1j * rr * np.sqrt(1 - zz * zz) * theta)
 
 
-def _kernel_grad(x: np.ndarray, m: int, r: np.ndarray, zeta: np.ndarray, q: int = 0,
-                 scale: float = 1.0) -> tuple[np.ndarray, np.ndarray]:
-    """G_j = sum_k A_k (theta_k/scale)^q E_jk and dG_j/dx, x = [A (m), delta (m-1)]."""
+def _kernel_grad(x: np.ndarray, m: int, r: np.ndarray,
+                 zeta: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Z_j = sum_k A_k E_jk and dZ_j/dx at x = [A (m), delta (m-1)] (theta = cumsum(delta))."""
     amps = x[:m]
     theta = np.concatenate([[0.0], np.cumsum(x[m:])])
     e = _kernel(theta, r, zeta)
-    p = (theta / scale) ** q
-    g = e @ (amps * p)
+    g = e @ amps
     s = (r * (zeta + 1j * np.sqrt(1 - zeta * zeta)))[:, None]
-    # d/dtheta_k of the k-th term
-    dp = q * theta ** max(q - 1, 0) / scale**q if q > 0 else np.zeros_like(theta)
-    dth = e * amps * (dp + p * s)
+    dth = e * amps * s  # d/dtheta_k of the k-th term
     dth[:, -1] -= (r * zeta) * g  # the reference time theta_N moves every decay factor
-    d_a = e * p
-    # theta_k = sum_{l <= k} delta_l  ->  d/d delta_l = sum_{k >= l} d/d theta_k
-    d_delta = np.cumsum(dth[:, ::-1], axis=1)[:, ::-1][:, 1:]
-    return g, np.hstack([d_a, d_delta])
+    return g, np.hstack([e, _delta_chain(dth)])
+
+
+def _delta_chain(d_theta: np.ndarray) -> np.ndarray:
+    """Derivatives by the gaps delta_l from those by the times theta_k (theta_0 = 0 fixed).
+
+    theta_k = sum_{l <= k} delta_l, so d/d delta_l = sum_{k >= l} d/d theta_k.
+    """
+    return np.cumsum(d_theta[:, ::-1], axis=1)[:, ::-1][:, 1:]
 
 
 def _cluster(theta: np.ndarray, amps: np.ndarray, gap: float) -> tuple[np.ndarray, np.ndarray]:
