@@ -31,7 +31,7 @@ from scipy.optimize import linprog, minimize
 
 from flexctrl.errors import SolverError
 
-from .kernel import _cluster, _kernel, _kernel_grad
+from .kernel import _bisect_feasible, _cluster, _kernel, _kernel_grad
 from .validation import _TWO_PI
 
 __all__ = ["BAND_DESIGNS_CACHED"]
@@ -175,13 +175,7 @@ def _shortest_grid(grids: _BandGrids, dth: float, r_top: float,
                 f"band or raise vtol"
             )
         amps_hi = lp_n(n_hi)
-    while n_hi - n_lo > 1:
-        mid = (n_lo + n_hi) // 2
-        amps = lp_n(mid)
-        if amps is None:
-            n_lo = mid
-        else:
-            n_hi, amps_hi = mid, amps
+    n_hi, amps_hi = _bisect_feasible(lp_n, n_lo, n_hi, amps_hi)
     return np.arange(n_hi + 1) * dth, amps_hi
 
 

@@ -26,7 +26,7 @@ from flexctrl.errors import ParameterError
 
 from .kernel import _kernel
 from .online import ShaperState, ShaperStep, _start, _step
-from .validation import _modes, _real
+from .validation import _increasing_pair, _modes, _real
 
 __all__ = ["InputShaper"]
 
@@ -217,19 +217,7 @@ class InputShaper:
             )
         rng = None
         if omega_range is not None:
-            try:
-                lo, hi = (float(x) for x in omega_range)
-            except (TypeError, ValueError):
-                raise ParameterError(
-                    f"omega_range must be a pair (omega_min, omega_max) in rad/s, got "
-                    f"{omega_range!r}; pass e.g. (0.0, 20.0)"
-                ) from None
-            if not (math.isfinite(lo) and math.isfinite(hi) and 0.0 <= lo < hi):
-                raise ParameterError(
-                    f"omega_range must satisfy 0 <= omega_min < omega_max < inf, got "
-                    f"{omega_range!r}; pass an increasing pair of frequencies in rad/s"
-                )
-            rng = (lo, hi)
+            rng = _increasing_pair("omega_range", omega_range, "rad/s", "(0.0, 20.0)")
         widths = []
         for wm, zm in self._design_modes():
             lo, hi = rng if rng is not None else (0.0, 10.0 * wm)

@@ -1,4 +1,4 @@
-r"""The residual-vibration kernel every shaper computation shares, with its gradient.
+r"""The residual-vibration kernel every shaper computation shares, its gradient, and the designs' common steps.
 
 For impulses :math:`A_k` at nondimensional times :math:`\theta_k` (ascending, last
 :math:`\theta_N`) and a mode of relative frequency :math:`r` and damping ratio :math:`\zeta`,
@@ -9,10 +9,15 @@ and the percentage residual vibration is :math:`V = |Z|` (Singer & Seering 1990,
 decay referred to the last impulse so that no exponential exceeds 1). The same kernel serves the
 analysis of a shaper in seconds and rad/s (:math:`\theta = t`, :math:`r = \omega`) and the
 numerical designs in nondimensional time :math:`\theta = \omega_{ref} t`,
-:math:`r = \omega/\omega_{ref}`.
+:math:`r = \omega/\omega_{ref}`. The band and the simultaneous designs also share the merging of
+adjacent impulses (:func:`_cluster`), the chain rule from impulse times to gaps
+(:func:`_delta_chain`) and the bisection for the shortest feasible time grid
+(:func:`_bisect_feasible`).
 """
 
 from __future__ import annotations
+
+from typing import Callable
 
 import numpy as np
 
@@ -73,3 +78,20 @@ def _cluster(theta: np.ndarray, amps: np.ndarray, gap: float) -> tuple[np.ndarra
     a = np.array(out_a)
     return th, a / a.sum()
 
+
+
+def _bisect_feasible(lp_n: Callable[[int], np.ndarray | None], n_lo: int, n_hi: int,
+                     amps_hi: np.ndarray) -> tuple[int, np.ndarray]:
+    """Smallest grid length in (n_lo, n_hi] with a feasible LP, by bisection.
+
+    ``lp_n(n)`` returns the amplitudes on an n-step grid or None; ``n_lo`` is infeasible (or 0)
+    and ``n_hi`` feasible with amplitudes ``amps_hi``. Returns the length and its amplitudes.
+    """
+    while n_hi - n_lo > 1:
+        mid = (n_lo + n_hi) // 2
+        amps = lp_n(mid)
+        if amps is None:
+            n_lo = mid
+        else:
+            n_hi, amps_hi = mid, amps
+    return n_hi, amps_hi

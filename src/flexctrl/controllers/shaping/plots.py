@@ -14,7 +14,6 @@ References
 
 from __future__ import annotations
 
-import math
 from typing import Any, Iterable, Mapping
 
 import numpy as np
@@ -22,6 +21,7 @@ import numpy as np
 from flexctrl.errors import ParameterError
 
 from .core import InputShaper
+from .validation import _increasing_pair
 
 __all__ = ["plot_sensitivity"]
 
@@ -98,17 +98,8 @@ def plot_sensitivity(shapers: InputShaper | Iterable[InputShaper] | Mapping[str,
     :math:`V` is computed by :meth:`InputShaper.residual_vibration`.
     """
     items = _as_items(shapers)
-    try:
-        lo, hi = (float(x) for x in omega_range)
-    except (TypeError, ValueError):
-        raise ParameterError(
-            f"omega_range must be a pair (lo, hi), got {omega_range!r}; pass e.g. (0, 2)"
-        ) from None
-    if not (math.isfinite(lo) and math.isfinite(hi) and 0.0 <= lo < hi):
-        raise ParameterError(
-            f"omega_range must satisfy 0 <= lo < hi < inf, got {omega_range!r}; pass an "
-            f"increasing pair ({'omega/omega_design' if normalize else 'rad/s'})"
-        )
+    lo, hi = _increasing_pair("omega_range", omega_range,
+                              "units of omega/omega_design" if normalize else "rad/s", "(0, 2)")
     n = int(n_points)
     if n < 2:
         raise ParameterError(f"n_points must be >= 2, got {n_points!r}")

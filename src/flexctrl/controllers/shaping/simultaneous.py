@@ -45,7 +45,7 @@ from scipy.optimize import linprog, minimize
 
 from flexctrl.errors import ParameterError, SolverError
 
-from .kernel import _cluster, _delta_chain
+from .kernel import _bisect_feasible, _cluster, _delta_chain
 from .validation import _TWO_PI
 
 __all__ = ["MAX_DECAY_SPREAD"]
@@ -193,13 +193,7 @@ def _shortest_zero_grid(cond: _ZeroConditions, dth: float,
             raise SolverError("simultaneous design: no feasible grid shaper found")
         amps_hi = lp_n(n_hi)
     n_lo = 0
-    while n_hi - n_lo > 1:
-        mid = (n_lo + n_hi) // 2
-        amps = lp_n(mid)
-        if amps is None:
-            n_lo = mid
-        else:
-            n_hi, amps_hi = mid, amps
+    n_hi, amps_hi = _bisect_feasible(lp_n, n_lo, n_hi, amps_hi)
     return np.arange(n_hi + 1) * dth, amps_hi
 
 

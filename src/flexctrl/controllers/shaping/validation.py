@@ -82,6 +82,22 @@ def _check_vtol(value: Any, name: str = "vtol") -> float:
     return v
 
 
+def _increasing_pair(name: str, value: Any, unit: str, example: str) -> tuple[float, float]:
+    """``value`` as a pair 0 <= lo < hi < inf of frequencies in ``unit``; ParameterError otherwise."""
+    try:
+        lo, hi = (float(x) for x in value)
+    except (TypeError, ValueError):
+        raise ParameterError(
+            f"{name} must be a pair (lo, hi) in {unit}, got {value!r}; pass e.g. {example}"
+        ) from None
+    if not (math.isfinite(lo) and math.isfinite(hi) and 0.0 <= lo < hi):
+        raise ParameterError(
+            f"{name} must satisfy 0 <= lo < hi < inf, got {value!r}; pass an increasing pair "
+            f"of frequencies in {unit}"
+        )
+    return lo, hi
+
+
 def _modes(omega: Any, zeta: Any) -> tuple[list[float], list[float], bool]:
     """Return (omegas, zetas, is_multi) after validating scalar or sequence input."""
     if np.ndim(omega) == 0:
