@@ -70,8 +70,8 @@ class InputShaper:
     Notes
     -----
     Arrays are stored read-only copies. Equality is identity (``eq=False``); compare
-    ``times``/``amplitudes`` with :func:`numpy.allclose`. See the module docstring for the
-    residual-vibration formula and references.
+    ``times``/``amplitudes`` with :func:`numpy.allclose`. See :mod:`flexctrl.controllers.shaping`
+    for the residual-vibration formula and references.
     """
 
     times: np.ndarray
