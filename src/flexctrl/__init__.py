@@ -50,6 +50,7 @@ __getattr__, __dir__, _lazy_names = attach(__name__, {
     "robustness.tuning": ("robust_tune", "RobustTuning", "TuningConstraints"),
     "robustness.structures": ("PDStructure", "LQRStructure", "LQGStructure"),
     "controllers.hinf": ("hinf_design", "HinfDesign"),
+    "controllers.shaping": ("ShaperStep", "clear_shaper_caches"),
     "identification.frequencies": ("MeasuredFrequency", "ClampedLinkMode", "CoupledArmMode"),
     "identification.fit": ("identify_stiffness",),
     "identification.results": ("Identification",),
@@ -90,6 +91,7 @@ if TYPE_CHECKING:  # static analysers and IDEs see the names eagerly
     from .robustness.tuning import RobustTuning, TuningConstraints, robust_tune
     from .robustness.structures import LQGStructure, LQRStructure, PDStructure
     from .controllers.hinf import HinfDesign, hinf_design
+    from .controllers.shaping import ShaperStep, clear_shaper_caches
     from .design.validation import validate_design
     from .identification.fit import identify_stiffness
     from .identification.frequencies import ClampedLinkMode, CoupledArmMode, MeasuredFrequency
