@@ -100,13 +100,13 @@ import control
 import numpy as np
 import scipy.linalg
 
-from ..errors import ParameterError, SolverError
-from ..models.linearize import CoupledModel
-from . import riccati
-from .base import (ControllerStep, LinearController, check_measurement, check_reference, check_torque_limit,
+from ...errors import ParameterError, SolverError
+from ...models.linearize import CoupledModel
+from .. import riccati
+from ..base import (ControllerStep, LinearController, check_measurement, check_reference, check_torque_limit,
                    project_onto_actuator_limits, sensor_rows, tighter_limit)
-from .lqr import _check_model, _weight_matrix
-from .qp import _DEFAULT_SOLVER, QP_SOLVERS, qp_solver
+from ..lqr import _check_model, _weight_matrix
+from ..qp import _DEFAULT_SOLVER, QP_SOLVERS, qp_solver
 
 __all__ = ["LinearMPC", "MPCState", "MPCSolution", "linear_mpc", "QP_SOLVERS"]
 
