@@ -23,8 +23,9 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from flexctrl.controllers.lqr import lqr_design
-from flexctrl.controllers.mpc import QP_SOLVERS, LinearMPC, MPCState, linear_mpc
-from flexctrl.controllers.nmpc import NMPCState, extended_kalman_filter, nonlinear_mpc
+from flexctrl.controllers.base import Status
+from flexctrl.controllers.mpc import QP_SOLVERS, LinearMPC, MPCSolution, MPCState, linear_mpc
+from flexctrl.controllers.nmpc import extended_kalman_filter, nonlinear_mpc
 from flexctrl.controllers.qp import LeastDistanceQP, QPSolver
 from flexctrl.errors import ParameterError
 from flexctrl.models.arm import arm_dynamics
@@ -138,27 +139,28 @@ def test_least_distance_form_is_the_same_qp(model):
         pytest.skip("qpoases not in this CasADi build")
     ctrl = linear_mpc(model, dt=DT, horizon=N, Q=Q_OUT, R=R, torque_limit=LIMIT, torque_rate_limit=100.0,
                       soft_limits={"joint_deflection1": 0.006}, shortcut=False)
-    cond = ctrl._qp
-    assert isinstance(cond.qp, LeastDistanceQP)
+    cond = ctrl._condensed
+    qp = cond.workspace()
+    assert isinstance(qp, LeastDistanceQP)
     x, r = np.r_[-0.5, 0.3, np.zeros(10)], np.zeros(2)
     xs, us = ctrl.steady_state(r)
-    cond.fill(x - xs, xs, us, np.zeros(2))
+    cond.fill(qp, x - xs, xs, us, np.zeros(2))
     ref = QPSolver("ref_as_is", "qpoases", cond.H, cond.Acon, options={"terminationTolerance": 1e-14})
     for name in ("g", "lba", "uba", "lbx", "ubx"):
-        getattr(ref, name)[:] = getattr(cond.qp, name)
-    assert cond.qp.solve()[0] and ref.solve()[0]
-    z, lx, la = cond.qp.x, cond.qp.lam_x, cond.qp.lam_a
+        getattr(ref, name)[:] = getattr(qp, name)
+    assert qp.solve()[0] and ref.solve()[0]
+    z, lx, la = qp.x, qp.lam_x, qp.lam_a
     active = int(np.sum(lx != 0) + np.sum(la != 0))
     assert active >= 5 and np.any(la != 0) and np.any(lx[:cond.nv] != 0)   # rows and bounds both active
     np.testing.assert_allclose(z, ref.x, atol=1e-9 * max(1.0, np.abs(ref.x).max()))
     np.testing.assert_allclose(lx, ref.lam_x, atol=1e-7 * np.abs(ref.lam_x).max())
     np.testing.assert_allclose(la, ref.lam_a, atol=1e-7 * max(np.abs(ref.lam_a).max(), 1e-300))
-    stationarity = cond.H @ z + cond.qp.g + lx + cond.Acon.T @ la
-    assert np.max(np.abs(stationarity)) < 1e-9 * np.abs(cond.qp.g).max()
+    stationarity = cond.H @ z + qp.g + lx + cond.Acon.T @ la
+    assert np.max(np.abs(stationarity)) < 1e-9 * np.abs(qp.g).max()
     slack = 1e-9 * max(1.0, np.abs(z).max())
-    assert np.all(z >= cond.qp.lbx - slack) and np.all(z <= cond.qp.ubx + slack)
+    assert np.all(z >= qp.lbx - slack) and np.all(z <= qp.ubx + slack)
     Az = cond.Acon @ z
-    assert np.all(Az >= cond.qp.lba - slack) and np.all(Az <= cond.qp.uba + slack)
+    assert np.all(Az >= qp.lba - slack) and np.all(Az <= qp.uba + slack)
 
 
 
@@ -234,7 +236,7 @@ def test_impossible_rate_limit_is_reported_with_the_lqr_fallback(model):
                       initial_torque=[5.0, 0.0])
     res = simulate(ctrl, model, t_final=1.0, reference=MOVE, torque_limit=LIMIT)
     bad = [s for s in res.status if s != "ok"]
-    assert len(bad) > 0 and all("infeasible" in s and "fallback: LQR" in s for s in bad)
+    assert len(bad) > 0 and all(s == Status.INFEASIBLE for s in bad)
     assert res.status[-1] == "ok"  # the plan resumes once the torque is back inside the box
     assert np.max(np.abs(res.u_command)) <= LIMIT  # the torque box wins over the rate box
     m = metrics(res, MOVE)
@@ -251,8 +253,8 @@ def test_infeasible_hard_output_limit_falls_back_to_soft(model):
     reach = np.sum(np.abs(c @ ctrl.Bd)) * LIMIT
     assert abs(free) - reach > 0.01  # premise: no admissible torque keeps the first predicted sample inside
     sol = ctrl.solve(x, [0.0, 0.0])
-    assert not sol.ok
-    assert sol.status.startswith("QP failed") and sol.status.endswith("fallback: soft output limits")
+    assert not sol.ok and sol.status == Status.SOFTENED
+    assert sol.reason.startswith("QP failed") and sol.reason.endswith("fallback: soft output limits")
     assert np.all(np.isfinite(sol.u)) and np.max(np.abs(sol.u)) <= LIMIT
     assert sol.slack > 1.0  # the plan violates the (now soft) limit, and says by how much
 
@@ -267,7 +269,7 @@ def test_shifted_fallback_uses_the_previous_plan(model):
     tight = linear_mpc(model, dt=DT, horizon=N, Q=Q_OUT, R=R, torque_limit=LIMIT, torque_rate_limit=1e-3,
                        fallback="shifted")
     bad = tight.solve(x, [0.0, 0.0], u_prev=np.array([10.0, 0.0]), warm_start=st)
-    assert "infeasible" in bad.status and bad.status.endswith("previous plan shifted")
+    assert bad.status == Status.INFEASIBLE and bad.reason.endswith("previous plan shifted")
     assert np.max(np.abs(bad.u)) <= LIMIT
 
 
@@ -383,7 +385,7 @@ def test_rk4_sensitivities_match_finite_differences(nmpc, design_dynamics):
     rng = np.random.default_rng(3)
     x = np.r_[0.3, -0.4, rng.normal(size=4) * 1e-3, rng.normal(size=2), rng.normal(size=4) * 1e-2]
     u = np.array([0.7, -0.3])
-    xf, Phi, Gam = nmpc._rk4_1(x[None, :], u[None, :])
+    xf, Phi, Gam = nmpc.workspace().rk4_1(x[None, :], u[None, :])
     np.testing.assert_allclose(xf[0], np.asarray(F(x, u)).ravel(), rtol=1e-12, atol=1e-13)
     xs, us = ca.SX.sym("x", x.size), ca.SX.sym("u", 2)
     J = ca.Function("J", [xs, us], [ca.jacobian(F(xs, us), xs), ca.jacobian(F(xs, us), us)])
@@ -402,12 +404,12 @@ def test_rti_iterated_reaches_the_ipopt_optimum(design_dynamics):
     ipopt = nonlinear_mpc(design_dynamics, real_time_iteration=False, **kw)
     x = np.zeros(design_dynamics.n_x)
     r = np.array([0.3, -0.2])
-    u_a, s_a, st_a = rti.solve(x, r, sqp_iterations=25)
-    u_b, s_b, st_b = ipopt.solve(x, r)
-    assert st_a == "ok" and st_b == "ok"
-    assert np.max(np.abs(s_b.U)) == pytest.approx(LIMIT)  # the torque limit is active in the optimum
-    np.testing.assert_allclose(s_a.U, s_b.U, atol=1e-5)
-    np.testing.assert_allclose(s_a.X, s_b.X, atol=1e-6)
+    a = rti.solve(x, r, sqp_iterations=25)
+    b = ipopt.solve(x, r)
+    assert a.status == "ok" and b.status == "ok"
+    assert np.max(np.abs(b.plan)) == pytest.approx(LIMIT)  # the torque limit is active in the optimum
+    np.testing.assert_allclose(a.plan, b.plan, atol=1e-5)
+    np.testing.assert_allclose(a.states, b.states, atol=1e-6)
 
 
 def test_nmpc_settles_the_three_mode_arm_within_the_torque_limit(nmpc, truth):
@@ -424,11 +426,11 @@ def test_nmpc_rate_limit_and_infeasible_start(design_dynamics):
     ctrl = nonlinear_mpc(design_dynamics, dt=DT, horizon=20, Q=Q_OUT, R=R, torque_limit=LIMIT,
                          torque_rate_limit=20.0, full_state=True)
     x = np.zeros(design_dynamics.n_x)
-    u, st, status = ctrl.solve(x, [0.4, -0.2], u_prev=np.zeros(2))
-    assert status == "ok" and np.max(np.abs(u)) == pytest.approx(0.2)
-    u, st2, status = ctrl.solve(x, [0.4, -0.2], u_prev=np.array([4.0, 0.0]))
-    assert "infeasible" in status and "fallback" in status and np.max(np.abs(u)) <= LIMIT
-    assert isinstance(st2, NMPCState)
+    sol = ctrl.solve(x, [0.4, -0.2], u_prev=np.zeros(2))
+    assert sol.status == "ok" and np.max(np.abs(sol.u)) == pytest.approx(0.2)
+    bad = ctrl.solve(x, [0.4, -0.2], u_prev=np.array([4.0, 0.0]))
+    assert bad.status == Status.INFEASIBLE and "fallback" in bad.reason and np.max(np.abs(bad.u)) <= LIMIT
+    assert isinstance(bad, MPCSolution) and bad.plan is None
 
 
 def test_nmpc_gravity_target_is_the_static_equilibrium(arm):
@@ -440,9 +442,9 @@ def test_nmpc_gravity_target_is_the_static_equilibrium(arm):
     model = coupled_model(g_dyn.arm, r, n_modes=2)
     np.testing.assert_allclose(xs, model.x0, atol=1e-12)
     np.testing.assert_allclose(us, model.u0, atol=1e-12)
-    u, st, status = ctrl.solve(xs, r)  # at rest on target: hold it
-    assert status == "ok"
-    np.testing.assert_allclose(u, us, atol=1e-8)
+    sol = ctrl.solve(xs, r)  # at rest on target: hold it
+    assert sol.status == "ok"
+    np.testing.assert_allclose(sol.u, us, atol=1e-8)
 
 
 def test_ekf_tracks_the_design_model(design_dynamics):

@@ -160,7 +160,7 @@ def test_linear_mpc_with_a_tighter_limit_plans_within_it_and_predicts_with_it():
     out = lim.step(st, np.zeros(len(lim.sensors)), np.array([0.5, -0.3]))
     assert np.all(np.abs(out.u) <= np.array([1.0, 0.5]) + 1e-12) and abs(out.u[0]) > 0.99  # the new limit is active
     assert abs(out.u[1]) > 0.49
-    kf = lim._kf
+    kf = lim.estimator
     x_post = kf.correct(st.x_hat, np.zeros(len(lim.sensors)))
     np.testing.assert_allclose(out.state.x_hat, kf.A @ x_post + kf.B @ (out.u - lim.u0), atol=1e-14)
     # the original is untouched

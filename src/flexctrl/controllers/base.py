@@ -7,6 +7,16 @@ the actuator torques [N m]. Its running state (observer estimate, integrator, wa
 a separate state object that ``start`` creates and ``step`` returns anew, so one description can
 drive many simulations.
 
+One interface (as a Drake ``Context`` holds a system's scratch memory): ``start(y0, r0)`` returns
+the running state *including its workspace* (solver buffers, integrator buffers, caches), and
+``step(state, y, r)`` reads and writes nothing but that state and its arguments. The description
+itself is never mutated, so one description may be shared across threads, each thread running
+its own state (tests/test_mpc_threads.py checks that two threads give the serial results). A
+state, however, belongs to one thread at a time: the state ``step`` returns shares the workspace
+of the state it was given. Every step reports a :class:`Status` (``"ok"`` or why not) and a
+``reason`` text; the MPCs also return one solution type,
+:class:`~flexctrl.controllers.mpc.solution.MPCSolution`.
+
 Linear controllers are discrete-time LTI systems in deviation variables about their design point
 (y0, r0 = theta0, u0):
 
@@ -31,18 +41,36 @@ zero, so the LTI form above (closed loop, stability intervals, margins) is uncha
 
 from __future__ import annotations
 
+import dataclasses
+import enum
 from dataclasses import dataclass, field
 from typing import Any, Protocol
-
-import dataclasses
 
 import control
 import numpy as np
 
 from ..errors import ParameterError
 
-__all__ = ["Controller", "ControllerStep", "LinearController", "LinearControllerState", "check_torque_limit",
-           "tighter_limit"]
+__all__ = ["Controller", "ControllerStep", "LinearController", "LinearControllerState", "Status",
+           "check_torque_limit", "tighter_limit"]
+
+
+class Status(enum.StrEnum):
+    """Outcome of a controller step or an MPC solve (a ``str``: ``Status.OK == "ok"``).
+
+    Members: ``OK`` ("ok", the problem was solved as posed); ``SOFTENED`` ("softened", hard output
+    limits could not be met and the problem with them made soft was solved); ``INFEASIBLE``
+    ("infeasible", the actuator bounds of the first move contradict each other, e.g. the torque
+    limit cannot be reached from the previous torque within the rate limit; the torque is a
+    fallback); ``SOLVER_FAILED`` ("solver_failed", the QP/NLP solver failed or returned a plan
+    outside the torque box; the torque is a fallback). The accompanying ``reason`` text says what
+    failed and which fallback produced the torque.
+    """
+
+    OK = "ok"
+    SOFTENED = "softened"
+    INFEASIBLE = "infeasible"
+    SOLVER_FAILED = "solver_failed"
 
 
 @dataclass(frozen=True)
@@ -55,17 +83,20 @@ class ControllerStep:
         Torques to apply [N m] (within the actuator limit the controller knows).
     state : Any
         The new running state.
-    status : str
-        "ok" or why not.
+    status : Status
+        ``Status.OK`` or why not (a ``str`` enum: compares equal to ``"ok"``).
     u_unsaturated : numpy.ndarray or None, shape (n_joints,)
         The command before the controller clipped it to its torque limit [N m] (None: not
         clipped, ``u`` is the command).
+    reason : str
+        What failed and which fallback produced ``u`` ("" when ``status`` is OK).
     """
 
     u: np.ndarray
     state: Any
-    status: str = "ok"
+    status: Status = Status.OK
     u_unsaturated: np.ndarray | None = None
+    reason: str = ""
 
 
 def check_torque_limit(limit, n: int, *, name: str = "torque_limit") -> np.ndarray:
@@ -134,9 +165,11 @@ class LinearController:
         Joint angles of the design point [rad].
     u0 : numpy.ndarray, shape (n_joints,)
         Torque at the design point (holding torque under gravity) [N m].
-    xc0 : callable or None
-        Optional map (y - y0, r - r0) -> initial controller state (e.g. an observer starting at
-        the measured joint angles); zeros if None.
+    xc0 : numpy.ndarray or None, shape (n_c, len(sensors) + n_joints)
+        Initial-state matrix X0: ``start(y0, r0)`` returns xc = X0 @ [y - y0; r - r0] in deviation
+        variables (e.g. an observer starting at the state that best explains the first
+        measurement); zeros if None. An array (not a callable) so the controller pickles and
+        compares as data.
     info : dict
         Design data (gains, weights, poles) for reports.
     torque_limit : numpy.ndarray or None, shape (n_joints,)
@@ -178,6 +211,12 @@ class LinearController:
             object.__setattr__(self, "Baw", Baw)
         if self.torque_limit is not None:
             object.__setattr__(self, "torque_limit", check_torque_limit(self.torque_limit, self.n_joints))
+        if self.xc0 is not None:
+            X0 = np.asarray(self.xc0, float) if not callable(self.xc0) else None
+            if X0 is None or X0.shape != (nc, ni) or not np.all(np.isfinite(X0)):
+                raise ParameterError(f"LinearController.xc0 must be None or a finite matrix of shape {(nc, ni)} "
+                                     f"(xc = xc0 @ [y - y0; r - r0]), got {self.xc0!r:.80}")
+            object.__setattr__(self, "xc0", X0)
 
     def with_torque_limit(self, limit) -> "LinearController":
         """A copy that knows the actuator limit |tau_i| <= limit_i [N m] (scalar or per joint).
@@ -189,10 +228,11 @@ class LinearController:
         return dataclasses.replace(self, torque_limit=tighter_limit(self.torque_limit, lim))
 
     def start(self, y0: np.ndarray, r0: np.ndarray) -> LinearControllerState:
-        """Initial state: zeros, or ``xc0(y - y0, r - r0)``."""
+        """Initial state: zeros, or ``xc0 @ [y - y0; r - r0]`` (first measurement and reference, as deviations)."""
         if self.xc0 is None:
             return LinearControllerState(np.zeros(self.Ac.shape[0]))
-        return LinearControllerState(np.asarray(self.xc0(np.asarray(y0) - self.y0, np.asarray(r0) - self.r0)))
+        e = np.concatenate([np.asarray(y0, float) - self.y0, np.asarray(r0, float) - self.r0])
+        return LinearControllerState(self.xc0 @ e)
 
     def step(self, state: LinearControllerState, y: np.ndarray, r: np.ndarray) -> ControllerStep:
         """u_cmd = u0 + Cc xc + Dc e, u = clip(u_cmd), xc+ = Ac xc + Bc e + Baw (u - u_cmd), e = [y - y0; r - r0]."""

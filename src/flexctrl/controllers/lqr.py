@@ -28,6 +28,8 @@ from ..errors import ParameterError, SolverError
 from ..models.linearize import CoupledModel
 from . import riccati
 from .base import LinearController, sensor_rows
+from .kalman import steady_state_kalman
+from .steady_state import steady_state_maps
 
 __all__ = ["LQRDesign", "lqr_design", "lqg"]
 
@@ -71,7 +73,9 @@ class LQRDesign:
     Attributes
     ----------
     K : numpy.ndarray, shape (n_joints, n_x [+ n_joints])
-        Gain of ``control.dlqr`` on [x; z] (z: integral states when ``integral``).
+        The LQR state-feedback gain (u = u0 + u_s - K [x - x_s; z]) of ``control.dlqr`` on [x; z]
+        (z: integral states when ``integral``); also available as :attr:`gain`. (Not a stiffness:
+        flexctrl's models call their stiffness matrix K too.)
     Ad, Bd : numpy.ndarray
         ZOH-discretised design model (deviation variables); augmented with z for LQI.
     Q, R : numpy.ndarray
@@ -102,6 +106,11 @@ class LQRDesign:
     integral: bool
     method: str
     model: CoupledModel = field(repr=False)
+
+    @property
+    def gain(self) -> np.ndarray:
+        """The LQR gain :attr:`K` under a name that cannot be mistaken for a stiffness matrix."""
+        return self.K
 
 
 def _theta_rows(ss, n):
@@ -149,11 +158,8 @@ def lqr_design(model: CoupledModel, Q, R, *, dt: float, integral: bool = False,
     sysd = control.c2d(ss, dt, method="zoh")
     Ad, Bd = np.asarray(sysd.A), np.asarray(sysd.B)
     A, B = np.asarray(ss.A), np.asarray(ss.B)
+    maps = steady_state_maps(ss, [f"theta{i + 1}" for i in range(n)])
     Ct = np.asarray(ss.C)[_theta_rows(ss, n)]
-    M = np.block([[A, B], [Ct, np.zeros((n, n))]])
-    rhs = np.vstack([np.zeros((n_x, n)), np.eye(n)])
-    N = np.linalg.lstsq(M, rhs, rcond=None)[0]
-    Nx, Nu = N[:n_x], N[n_x:]
     if integral:
         Aa = np.block([[Ad, np.zeros((n_x, n))], [-dt * Ct, np.eye(n)]])
         Ba = np.vstack([Bd, np.zeros((n, n))])
@@ -163,24 +169,24 @@ def lqr_design(model: CoupledModel, Q, R, *, dt: float, integral: bool = False,
         Aa, Ba, Qa = Ad, Bd, Qx
     if method not in ("discrete", "continuous"):
         raise ParameterError(f"method must be 'discrete' or 'continuous', got {method!r}")
+    what = f"{method} {'LQI' if integral else 'LQR'} design"
     try:
         if method == "continuous":
-            Ac, Bc = A, B
+            Acont, Bcont = A, B
             if integral:
-                Ac = np.block([[A, np.zeros((n_x, n))], [-Ct, np.zeros((n, n))]])
-                Bc = np.vstack([B, np.zeros((n, n))])
-            K, _, _ = riccati.lqr(Ac, Bc, Qa, Rm)
-            poles = np.linalg.eigvals(Aa - Ba @ K)  # of the sampled loop it will run as
+                Acont = np.block([[A, np.zeros((n_x, n))], [-Ct, np.zeros((n, n))]])
+                Bcont = np.vstack([B, np.zeros((n, n))])
+            K_lqr, _, _ = riccati.lqr(Acont, Bcont, Qa, Rm)
+            poles = np.linalg.eigvals(Aa - Ba @ K_lqr)  # of the sampled loop it will run as
         else:
-            K, _, poles = riccati.dlqr(Aa, Ba, Qa, Rm)
-    except SolverError as exc:
-        raise ParameterError(
-            f"{'continuous' if method == 'continuous' else 'discrete'} {'LQI' if integral else 'LQR'} design failed for these "
-            f"weights ({exc}); Q must penalise every marginally stable mode: weight the joint angles (e.g. "
-            "Q={'theta1': 100, ...}) and, for LQI, the integral states; if they are weighted already, try "
-            "method='continuous' or a smaller dt"
-        ) from None
-    return LQRDesign(K=np.asarray(K), Ad=Aa, Bd=Ba, Q=Qa, R=Rm, Nx=Nx, Nu=Nu, poles=np.asarray(poles), dt=float(dt),
+            K_lqr, _, poles = riccati.dlqr(Aa, Ba, Qa, Rm)
+    except ParameterError as exc:  # the weights (or the model) admit no stabilising gain: user-fixable
+        raise ParameterError(f"{what} failed for these weights: {exc}") from None
+    except SolverError as exc:  # the data have a solution the back ends did not find
+        other = "a smaller dt" if method == "continuous" else "method='continuous'"
+        raise SolverError(f"{what}: {exc}; try {other} or rescale the weights") from None
+    return LQRDesign(K=np.asarray(K_lqr), Ad=Aa, Bd=Ba, Q=Qa, R=Rm, Nx=maps.Nx, Nu=maps.Nu, poles=np.asarray(poles),
+                     dt=float(dt),
                      integral=bool(integral), method=method, model=model)
 
 
@@ -260,13 +266,9 @@ def lqg(design: LQRDesign, *, sensors, process_noise=1e-2, measurement_noise=1e-
     Cs = np.asarray(ss.C)[rows]
     sysd = control.c2d(ss, design.dt, method="zoh")
     Ad, Bd = np.asarray(sysd.A), np.asarray(sysd.B)
-    QN = np.atleast_1d(np.asarray(process_noise, float))
-    QN = np.diag(np.broadcast_to(QN, (n,))) if QN.ndim == 1 else QN
-    RN = np.atleast_1d(np.asarray(measurement_noise, float))
-    RN = np.diag(np.broadcast_to(RN, (len(sensors),))) if RN.ndim == 1 else RN
-    G = np.hstack([Bd, np.eye(n_x)])
-    QG = np.block([[QN, np.zeros((n, n_x))], [np.zeros((n_x, n)), state_noise * np.eye(n_x)]])
-    L, _, obs_poles = riccati.dlqe(Ad, G, Cs, QG, RN)
+    kalman = steady_state_kalman(Ad, Bd, Cs, process_noise=process_noise, measurement_noise=measurement_noise,
+                                 state_noise=state_noise, sensors=sensors)
+    L_pred, obs_poles = kalman.L_pred, kalman.poles
     Kx = design.K[:, :n_x]
     ff = Kx @ design.Nx + design.Nu  # reference feed-forward
     ny = len(sensors)
@@ -277,10 +279,10 @@ def lqg(design: LQRDesign, *, sensors, process_noise=1e-2, measurement_noise=1e-
         Cc = np.hstack([-Kx, -Kz])
         Ac = np.zeros((n_x + n, n_x + n))
         Bc = np.zeros((n_x + n, ny + n))
-        Ac[:n_x, :n_x] = Ad - L @ Cs - Bd @ Kx
+        Ac[:n_x, :n_x] = Ad - L_pred @ Cs - Bd @ Kx
         Ac[:n_x, n_x:] = -Bd @ Kz
         Ac[n_x:, n_x:] = np.eye(n)
-        Bc[:n_x, :ny] = L
+        Bc[:n_x, :ny] = L_pred
         Bc[:n_x, ny:] = Bd @ ff
         Bc[n_x:, ny:] = dt * np.eye(n)
         for i, name in enumerate(theta_names):  # integrate the measured angle where there is one
@@ -290,8 +292,8 @@ def lqg(design: LQRDesign, *, sensors, process_noise=1e-2, measurement_noise=1e-
                 Ac[n_x + i, :n_x] = -dt * np.asarray(ss.C)[sensor_rows(ss, [name])[0]]
     else:
         Cc = -Kx
-        Ac = Ad - L @ Cs - Bd @ Kx
-        Bc = np.hstack([L, Bd @ ff])
+        Ac = Ad - L_pred @ Cs - Bd @ Kx
+        Bc = np.hstack([L_pred, Bd @ ff])
     Dc = np.hstack([np.zeros((n, ny)), ff])
     if not isinstance(anti_windup, (bool, np.bool_)):
         raise ParameterError(f"anti_windup must be True or False, got {anti_windup!r}")
@@ -303,15 +305,14 @@ def lqg(design: LQRDesign, *, sensors, process_noise=1e-2, measurement_noise=1e-
     elif tracking_time is not None:
         raise ParameterError("tracking_time is the LQI's back-calculation constant: it needs an integral design "
                              "and anti_windup=True; drop it")
-    pinv = np.linalg.pinv(Cs)
-    nz = n if design.integral else 0
-
-    def xc0(yd, rd):
-        return np.concatenate([pinv @ yd, np.zeros(nz)])
+    # initial state: the observer at the state that best explains the first measurement (least
+    # squares), integrators at zero: xc0 @ [y - y0; r - r0] with xc0 = [pinv(C_s) 0; 0 0]
+    xc0 = np.zeros((Ac.shape[0], ny + n))
+    xc0[:n_x, :ny] = np.linalg.pinv(Cs)
 
     y0 = np.asarray(model.y0)[rows]
     r0 = np.asarray(model.configuration, float)
-    info = dict(K=design.K.tolist(), L=L.tolist(), controller_poles=np.asarray(design.poles).tolist(),
+    info = dict(K=design.K.tolist(), L=L_pred.tolist(), controller_poles=np.asarray(design.poles).tolist(),
                 observer_poles=np.asarray(obs_poles).tolist(), integral=design.integral,
                 anti_windup=bool(design.integral and anti_windup), tracking_time=Tt)
     return LinearController(name="LQI" if design.integral else "LQG", dt=dt, sensors=sensors, n_joints=n, Ac=Ac,

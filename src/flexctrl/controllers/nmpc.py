@@ -1,8 +1,16 @@
-"""Nonlinear model predictive control (import path kept; the code lives in :mod:`flexctrl.controllers.mpc`)."""
+"""Nonlinear model predictive control: the import path of the former module, kept.
 
-from .mpc.nonlinear import (EKFState, ExtendedKalmanFilter, NMPCState, NonlinearMPC, StateEstimator,
-                            extended_kalman_filter, nonlinear_mpc)
-from .mpc.nonlinear import _RK4, _sx_rk4, _stage_function  # noqa: F401 - used by tests of the integrator
+The code lives in the package :mod:`flexctrl.controllers.mpc`: the controller in
+:mod:`~flexctrl.controllers.mpc.nonlinear`, its builder in :mod:`~flexctrl.controllers.mpc.nonlinear_design`,
+the extended Kalman filter in :mod:`~flexctrl.controllers.mpc.estimators`, the RK4 in
+:mod:`~flexctrl.controllers.mpc.integration`.
+"""
 
-__all__ = ["NonlinearMPC", "NMPCState", "ExtendedKalmanFilter", "EKFState", "StateEstimator",
-           "nonlinear_mpc", "extended_kalman_filter"]
+from .mpc.estimators import EKFState, ExtendedKalmanFilter, StateEstimator, extended_kalman_filter
+from .mpc.integration import _RK4, _sx_rk4, _stage_function  # noqa: F401 - kept for the integrator's tests
+from .mpc.nonlinear import NMPCState, NMPCWorkspace, NonlinearMPC
+from .mpc.nonlinear_design import nonlinear_mpc
+from .mpc.solution import MPCSolution
+
+__all__ = ["NonlinearMPC", "NMPCState", "NMPCWorkspace", "ExtendedKalmanFilter", "EKFState", "StateEstimator",
+           "MPCSolution", "nonlinear_mpc", "extended_kalman_filter"]

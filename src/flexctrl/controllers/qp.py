@@ -3,10 +3,23 @@
 :class:`QPSolver` wraps one CasADi QP plugin of fixed sparsity, bound to numpy buffers (no per-call
 conversion). :class:`LeastDistanceQP` hands DAQP a QP whose Hessian never changes in least-distance
 form, which is what makes the linear MPC's solve cheap (see its docstring for the measurement).
-:data:`QP_SOLVERS` lists the plugins flexctrl accepts and the options it passes to each.
+:data:`QP_SOLVERS` lists the plugins flexctrl accepts and the options it passes to each (read-only).
+
+Workspaces: a solver object is the controller's scratch memory, not its description. Building the
+CasADi ``conic`` is the expensive part and is done once; :meth:`QPSolver.copy` (and
+:meth:`LeastDistanceQP.copy`) give a new workspace on the same compiled solver - its own
+``FunctionBuffer`` (hence its own solver memory) and its own numpy vectors, initialised with the
+current values - which is what a controller's ``start()`` puts into each running state.
+
+Why this module stays at ``flexctrl.controllers.qp`` (not inside ``controllers/mpc/``): it is the
+solver plumbing under both MPCs and the benchmark, independent of how the MPC problem is
+formulated, like :mod:`flexctrl.controllers.riccati` is for the Riccati designs.
 """
 
 from __future__ import annotations
+
+import types
+from collections.abc import Mapping
 
 import casadi as ca
 import numpy as np
@@ -14,12 +27,18 @@ import scipy.linalg
 
 from ..errors import ParameterError
 
-__all__ = ["QP_SOLVERS", "QPSolver", "LeastDistanceQP", "qp_solver"]
+__all__ = ["QP_SOLVERS", "QPSolver", "LeastDistanceQP", "qp_solver", "check_solver"]
 
 #: CasADi QP plugins accepted by ``solver=`` and the options flexctrl passes to each. The tolerances
 #: are set so that every solver that can returns the first move to better than 1e-6 N m on the
-#: benchmark problem (``benchmarks/bench_mpc.py`` measures it). ``"auto"`` picks ``"daqp"``.
-QP_SOLVERS: dict[str, dict] = {
+#: benchmark problem (``benchmarks/bench_mpc.py`` measures it). ``"auto"`` picks ``"daqp"``. Read-only
+#: (a ``types.MappingProxyType``, nested ones too): pass ``solver_options=`` to change a plugin's options.
+def _frozen(d: dict) -> types.MappingProxyType:
+    """A read-only view of ``d`` with every nested dict read-only too."""
+    return types.MappingProxyType({k: _frozen(v) if isinstance(v, dict) else v for k, v in d.items()})
+
+
+QP_SOLVERS: types.MappingProxyType = _frozen({
     "daqp": {"daqp": {"primal_tol": 1e-9, "dual_tol": 1e-12}},
     # qpOASES on a QP with bounds and no rows (CasADi 3.8, its bound-only path) can return the
     # unconstrained minimiser as "success" (seen on a one-variable QP, min 0.068 z^2 - 1.24 z,
@@ -39,8 +58,26 @@ QP_SOLVERS: dict[str, dict] = {
     "qrqp": {"print_iter": False, "print_header": False, "print_info": False,
              "constr_viol_tol": 1e-12, "dual_inf_tol": 1e-12},
     "ipqp": {"print_iter": False, "print_header": False, "print_info": False},
-}
+})
 _DEFAULT_SOLVER = "daqp"
+
+
+def check_solver(solver) -> str:
+    """``solver`` as a key of :data:`QP_SOLVERS` ("auto" -> "daqp"); ParameterError otherwise."""
+    if solver == "auto":
+        return _DEFAULT_SOLVER
+    if not isinstance(solver, str) or solver not in QP_SOLVERS:
+        raise ParameterError(f"solver must be 'auto' or one of {sorted(QP_SOLVERS)}, got {solver!r}")
+    return solver
+
+
+def _plugin_options(solver: str, options) -> dict:
+    """A fresh copy of the plugin options (nested dicts copied: QP_SOLVERS is never modified)."""
+    opts = {k: (dict(v) if isinstance(v, Mapping) else v) for k, v in QP_SOLVERS[solver].items()}
+    if options:
+        opts.update(options)
+    opts["error_on_fail"] = False
+    return opts
 
 
 class QPSolver:
@@ -53,8 +90,7 @@ class QPSolver:
 
     def __init__(self, name: str, solver: str, H: np.ndarray, A: np.ndarray, *, options=None,
                  h_pattern: np.ndarray | None = None, a_pattern: np.ndarray | None = None):
-        if solver not in QP_SOLVERS:
-            raise ParameterError(f"solver must be 'auto' or one of {sorted(QP_SOLVERS)}, got {solver!r}")
+        solver = check_solver(solver)
         if not ca.has_conic(solver):
             raise ParameterError(f"the CasADi QP plugin {solver!r} is not available in this CasADi build")
         n, m = H.shape[0], A.shape[0]
@@ -63,29 +99,38 @@ class QPSolver:
         self._ap = (A != 0) if a_pattern is None else np.asarray(a_pattern, bool)
         sp_h = ca.sparsify(ca.DM(self._hp.astype(float))).sparsity() if self._hp.any() else ca.Sparsity(n, n)
         sp_a = ca.sparsify(ca.DM(self._ap.astype(float))).sparsity() if self._ap.any() else ca.Sparsity(m, n)
-        opts = dict(QP_SOLVERS[solver])
-        if options:
-            opts.update(options)
-        opts["error_on_fail"] = False
         self.solver = solver
         self.n, self.m = n, m
-        self.f = ca.conic(name, solver, {"h": sp_h, "a": sp_a}, opts)
-        self.buf, self._eval = self.f.buffer()
-        names = self.f.name_in()
-        self._in = {nm: np.zeros(self.f.nnz_in(i)) for i, nm in enumerate(names)}
-        for i, nm in enumerate(names):
+        self.f = ca.conic(name, solver, {"h": sp_h, "a": sp_a}, _plugin_options(solver, options))
+        f = self.f
+        self._bind({nm: np.zeros(f.nnz_in(i)) for i, nm in enumerate(f.name_in())})
+        # CasADi stores nonzeros column by column: numpy's row-major mask of the transpose
+        self._hpt, self._apt = self._hp.T.copy(), self._ap.T.copy()
+        self.set_hessian(H)
+        self.set_constraint_matrix(A)
+
+    def _bind(self, inputs: dict) -> None:
+        """A FunctionBuffer (own solver memory) bound to ``inputs`` and to fresh output vectors."""
+        f = self.f
+        self.buf, self._eval = f.buffer()
+        self._in = inputs
+        for i, nm in enumerate(f.name_in()):
             self.buf.set_arg(i, memoryview(self._in[nm]))
-        self._out = {nm: np.zeros(self.f.nnz_out(i)) for i, nm in enumerate(self.f.name_out())}
-        for i, nm in enumerate(self.f.name_out()):
+        self._out = {nm: np.zeros(f.nnz_out(i)) for i, nm in enumerate(f.name_out())}
+        for i, nm in enumerate(f.name_out()):
             self.buf.set_res(i, memoryview(self._out[nm]))
         self.g, self.lba, self.uba = self._in["g"], self._in["lba"], self._in["uba"]
         self.lbx, self.ubx = self._in["lbx"], self._in["ubx"]
         self.x0, self.lam_x0, self.lam_a0 = self._in["x0"], self._in["lam_x0"], self._in["lam_a0"]
         self.x, self.lam_x, self.lam_a = self._out["x"], self._out["lam_x"], self._out["lam_a"]
-        # CasADi stores nonzeros column by column: numpy's row-major mask of the transpose
-        self._hpt, self._apt = self._hp.T.copy(), self._ap.T.copy()
-        self.set_hessian(H)
-        self.set_constraint_matrix(A)
+
+    def copy(self) -> "QPSolver":
+        """A new workspace on the same compiled solver: own buffers and memory, current input values."""
+        new = object.__new__(QPSolver)
+        new.solver, new.n, new.m, new.f = self.solver, self.n, self.m, self.f
+        new._hp, new._ap, new._hpt, new._apt = self._hp, self._ap, self._hpt, self._apt
+        new._bind({nm: v.copy() for nm, v in self._in.items()})
+        return new
 
     def set_hessian(self, H: np.ndarray) -> None:
         """New Hessian values (same sparsity pattern), e.g. for a real-time iteration."""
@@ -136,7 +181,8 @@ class LeastDistanceQP:
         n, m, nv = H.shape[0], A.shape[0], int(n_dense)
         Hs = H[nv:, nv:]
         if np.any(H[:nv, nv:]) or np.any(Hs - np.diag(np.diag(Hs))):
-            raise ValueError("LeastDistanceQP needs H = blkdiag(dense, diagonal)")
+            raise ParameterError("LeastDistanceQP needs H = blkdiag(dense, diagonal): the Hessian has entries "
+                                 f"coupling the first n_dense = {nv} variables to the rest, or a non-diagonal rest")
         L = np.linalg.cholesky(H[:nv, :nv])
         self._T = scipy.linalg.solve_triangular(L, np.eye(nv), lower=True).T   # L^-T, upper triangular
         self._Lt = L.T
@@ -159,6 +205,16 @@ class LeastDistanceQP:
         self.x, self.lam_x, self.lam_a = np.zeros(n), np.zeros(n), np.zeros(m)
         q = self._inner
         q.lbx[:nv], q.ubx[:nv] = -np.inf, np.inf   # w is free: its bounds are the first rows
+
+    def copy(self) -> "LeastDistanceQP":
+        """A new workspace on the same compiled solver and factorisation (see :meth:`QPSolver.copy`)."""
+        new = object.__new__(LeastDistanceQP)
+        new._T, new._Lt = self._T, self._Lt
+        new._inner = self._inner.copy()
+        new.solver, new.n, new.m, new.nv = self.solver, self.n, self.m, self.nv
+        for nm in ("g", "lbx", "ubx", "x0", "lam_x0", "lba", "uba", "lam_a0", "x", "lam_x", "lam_a"):
+            setattr(new, nm, getattr(self, nm).copy())
+        return new
 
     def solve(self) -> tuple[bool, str, int]:
         """Run the solver on the current vectors: (success, status text, iterations)."""

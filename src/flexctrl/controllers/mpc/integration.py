@@ -1,0 +1,155 @@
+"""The NMPC's integrator: RK4 over one sample with exact sensitivities, and the JIT policy of its stage function.
+
+Kept in one small module so that the project's single integrator (``flexctrl.integrators``, one
+RK4 with sensitivities and one JIT policy) can replace it in one place. Three pieces:
+
+* :func:`_stage_function` - (x, u, p) -> (x_dot, df/dx, df/du) of an arm structure, CasADi SX,
+  JIT-compiled to C when asked (``-O1``; cached per structure and process, at most 16).
+* :class:`_RK4` - x+ = F(x, u) by ``substeps`` classical RK4 steps for n points at once, with the
+  exact Jacobians dF/dx, dF/du propagated through the stages. An instance is a *workspace* (numpy
+  buffers bound to a CasADi ``FunctionBuffer``): :meth:`_RK4.copy` gives another one on the same
+  compiled function, which is what a controller's ``start()`` puts into each running state.
+* :func:`_sx_rk4` - the same RK4 map as a CasADi SX Function (for IPOPT, which differentiates it).
+"""
+
+from __future__ import annotations
+
+import functools
+import os
+import shutil
+import tempfile
+
+import casadi as ca
+import numpy as np
+
+from ...errors import ParameterError, SolverError
+from ...models.arm import ArmDynamics
+
+__all__ = ["check_substeps"]
+
+
+@functools.lru_cache(maxsize=16)
+def _stage_function(n_modes: tuple[int, ...], compiled: bool) -> ca.Function:
+    """(x, u, p) -> (x_dot, df/dx, df/du) of the arm structure ``n_modes``, JIT-compiled if asked."""
+    from ...models.arm import arm_symbolic
+
+    sym = arm_symbolic(n_modes)
+    x = ca.SX.sym("x", 2 * sym.n_q)
+    u = ca.SX.sym("u", len(n_modes))
+    p = ca.SX.sym("p", sym.n_p)
+    f = sym.forward_dynamics(x, u, p)
+    A, B, _ = sym.linearization(x, u, p)  # analytic chain rule of arm.py: exact, and a small graph
+    if not compiled:
+        return ca.Function("arm_stage", [x, u, p], [f, A, B], ["x", "u", "p"], ["f", "A", "B"])
+    compiler = shutil.which("gcc") or shutil.which("cc")
+    if compiler is None:
+        raise SolverError("compile=True needs a C compiler (gcc or cc) on PATH; pass compile=False")
+    opts = {"jit": True, "compiler": "shell", "jit_cleanup": True,
+            "jit_options": {"compiler": compiler, "flags": ["-O1"],
+                            "directory": tempfile.mkdtemp(prefix="flexctrl_nmpc_") + os.sep}}
+    try:
+        return ca.Function("arm_stage_jit", [x, u, p], [f, A, B], ["x", "u", "p"], ["f", "A", "B"], opts)
+    except RuntimeError as exc:  # compiler failures surface as RuntimeError
+        raise SolverError(f"compiling the NMPC stage function failed: {exc}") from exc
+
+
+class _MappedStage:
+    """The stage function evaluated at n points in one call: (X (n, n_x), U (n, n_u)) -> f, A, B."""
+
+    def __init__(self, stage: ca.Function, p: np.ndarray, n: int, n_x: int, n_u: int):
+        X = ca.MX.sym("X", n_x)
+        U = ca.MX.sym("U", n_u)
+        # dense outputs: the buffers below are laid out densely (df/dx is structurally sparse)
+        bound = ca.Function("stage", [X, U], [ca.densify(o) for o in stage(X, U, ca.DM(p))])
+        self.f = bound.map(n) if n > 1 else bound
+        self._bind(n, n_x, n_u)
+
+    def _bind(self, n, n_x, n_u):
+        self.buf, self._eval = self.f.buffer()
+        self.X = np.zeros((n, n_x))
+        self.U = np.zeros((n, n_u))
+        # CasADi (n_x x n) column-major == numpy (n, n_x) row-major: no copies needed
+        self.buf.set_arg(0, memoryview(self.X.reshape(-1)))
+        self.buf.set_arg(1, memoryview(self.U.reshape(-1)))
+        self.F = np.zeros((n, n_x))
+        self._A = np.zeros((n, n_x, n_x))  # A_k transposed (column-major blocks)
+        self._B = np.zeros((n, n_u, n_x))
+        self.buf.set_res(0, memoryview(self.F.reshape(-1)))
+        self.buf.set_res(1, memoryview(self._A.reshape(-1)))
+        self.buf.set_res(2, memoryview(self._B.reshape(-1)))
+
+    def copy(self) -> "_MappedStage":
+        """New buffers (and CasADi memory) on the same mapped function."""
+        new = object.__new__(_MappedStage)
+        new.f = self.f
+        new._bind(*self.X.shape, self.U.shape[1])
+        return new
+
+    def __call__(self, X, U):
+        self.X[:] = X
+        self.U[:] = U
+        self._eval()
+        return self.F.copy(), self._A.transpose(0, 2, 1).copy(), self._B.transpose(0, 2, 1).copy()
+
+
+class _RK4:
+    """x+ = F(x, u) by ``substeps`` RK4 steps, with the exact Jacobians dF/dx, dF/du, for n points."""
+
+    def __init__(self, stage: ca.Function, p, n: int, n_x: int, n_u: int, dt: float, substeps: int):
+        self.m = _MappedStage(stage, p, n, n_x, n_u)
+        self.h = dt / substeps
+        self.substeps = substeps
+        self.I = np.broadcast_to(np.eye(n_x), (n, n_x, n_x))
+
+    def copy(self) -> "_RK4":
+        """Another workspace on the same compiled stage map (module docstring)."""
+        new = object.__new__(_RK4)
+        new.m, new.h, new.substeps, new.I = self.m.copy(), self.h, self.substeps, self.I
+        return new
+
+    def __call__(self, X, U):
+        h, mm = self.h, np.matmul
+        x = np.array(X, float)
+        Phi = np.array(self.I)
+        Gam = np.zeros((x.shape[0], x.shape[1], U.shape[1]))
+        for _ in range(self.substeps):
+            f1, A1, B1 = self.m(x, U)
+            f2, A2, B2 = self.m(x + 0.5 * h * f1, U)
+            f3, A3, B3 = self.m(x + 0.5 * h * f2, U)
+            f4, A4, B4 = self.m(x + h * f3, U)
+            # sensitivities of the stage slopes to the substep's start state and to u
+            k1x, k1u = A1, B1
+            k2x = A2 + 0.5 * h * mm(A2, k1x)
+            k2u = B2 + 0.5 * h * mm(A2, k1u)
+            k3x = A3 + 0.5 * h * mm(A3, k2x)
+            k3u = B3 + 0.5 * h * mm(A3, k2u)
+            k4x = A4 + h * mm(A4, k3x)
+            k4u = B4 + h * mm(A4, k3u)
+            Sx = self.I + (h / 6.0) * (k1x + 2.0 * k2x + 2.0 * k3x + k4x)
+            Su = (h / 6.0) * (k1u + 2.0 * k2u + 2.0 * k3u + k4u)
+            x = x + (h / 6.0) * (f1 + 2.0 * f2 + 2.0 * f3 + f4)
+            Phi = mm(Sx, Phi)
+            Gam = mm(Sx, Gam) + Su
+        return x, Phi, Gam
+
+
+def _sx_rk4(dynamics: ArmDynamics, dt: float, substeps: int) -> ca.Function:
+    """The same RK4 map as a CasADi SX Function (for IPOPT, which differentiates it itself)."""
+    sym, p = dynamics.symbolic, ca.DM(dynamics.parameters)
+    x = ca.SX.sym("x", dynamics.n_x)
+    u = ca.SX.sym("u", dynamics.n_links)
+    h = dt / substeps
+    xk = x
+    for _ in range(substeps):
+        k1 = sym.forward_dynamics(xk, u, p)
+        k2 = sym.forward_dynamics(xk + 0.5 * h * k1, u, p)
+        k3 = sym.forward_dynamics(xk + 0.5 * h * k2, u, p)
+        k4 = sym.forward_dynamics(xk + h * k3, u, p)
+        xk = xk + (h / 6.0) * (k1 + 2 * k2 + 2 * k3 + k4)
+    return ca.Function("rk4", [x, u], [xk], ["x", "u"], ["xf"])
+
+
+def check_substeps(substeps) -> int:
+    if isinstance(substeps, bool) or not isinstance(substeps, (int, np.integer)) or substeps < 1:
+        raise ParameterError(f"substeps must be an integer >= 1 (RK4 steps per sample), got {substeps!r}")
+    return int(substeps)
