@@ -11,7 +11,7 @@ One interface (as a Drake ``Context`` holds a system's scratch memory): ``start(
 the running state *including its workspace* (solver buffers, integrator buffers, caches), and
 ``step(state, y, r)`` reads and writes nothing but that state and its arguments. The description
 itself is never mutated, so one description may be shared across threads, each thread running
-its own state (tests/test_mpc_threads.py checks that two threads give the serial results). A
+its own state (tests/test_controller_interface.py checks that two threads give the serial results). A
 state, however, belongs to one thread at a time: the state ``step`` returns shares the workspace
 of the state it was given. Every step reports a :class:`Status` (``"ok"`` or why not) and a
 ``reason`` text; the MPCs also return one solution type,

@@ -77,7 +77,7 @@ def diagnose(A, B, Q, *, discrete: bool, unmoved: str = "cannot be moved by the 
              "or give the model damping" if not all(rigid) else "")
     if unseen:
         parts.append(f"{len(unseen)} mode(s) on the stability boundary ({'|z| = 1' if discrete else 'Re s = 0'}: "
-                     f"undamped) {unseen_by}: {_fmt(unseen)}; {advice}")
+                     f"rigid-body or undamped) {unseen_by}: {_fmt(unseen)}; {advice.strip()}")
     return "; ".join(parts)
 
 
