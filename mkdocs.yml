@@ -110,9 +110,22 @@ nav:
           - flexctrl.controllers.shaping: api/flexctrl.controllers.shaping.md
           - flexctrl.controllers.shaping_plots: api/flexctrl.controllers.shaping_plots.md
           - flexctrl.controllers.mpc: api/flexctrl.controllers.mpc.md
+          - flexctrl.controllers.mpc.solution: api/flexctrl.controllers.mpc.solution.md
+          - flexctrl.controllers.mpc.checks: api/flexctrl.controllers.mpc.checks.md
+          - flexctrl.controllers.mpc.estimators: api/flexctrl.controllers.mpc.estimators.md
+          - flexctrl.controllers.mpc.condensed: api/flexctrl.controllers.mpc.condensed.md
+          - flexctrl.controllers.mpc.linear: api/flexctrl.controllers.mpc.linear.md
+          - flexctrl.controllers.mpc.linear_design: api/flexctrl.controllers.mpc.linear_design.md
+          - flexctrl.controllers.mpc.integration: api/flexctrl.controllers.mpc.integration.md
+          - flexctrl.controllers.mpc.rti: api/flexctrl.controllers.mpc.rti.md
+          - flexctrl.controllers.mpc.ipopt: api/flexctrl.controllers.mpc.ipopt.md
+          - flexctrl.controllers.mpc.nonlinear: api/flexctrl.controllers.mpc.nonlinear.md
+          - flexctrl.controllers.mpc.nonlinear_design: api/flexctrl.controllers.mpc.nonlinear_design.md
           - flexctrl.controllers.nmpc: api/flexctrl.controllers.nmpc.md
           - flexctrl.controllers.qp: api/flexctrl.controllers.qp.md
           - flexctrl.controllers.riccati: api/flexctrl.controllers.riccati.md
+          - flexctrl.controllers.kalman: api/flexctrl.controllers.kalman.md
+          - flexctrl.controllers.steady_state: api/flexctrl.controllers.steady_state.md
       - flexctrl.maneuver: api/flexctrl.maneuver.md
       - flexctrl.simulation: api/flexctrl.simulation.md
       - flexctrl.performance: api/flexctrl.performance.md

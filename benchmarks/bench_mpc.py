@@ -1,4 +1,4 @@
-"""Benchmark: linear and nonlinear MPC of the two-link flexible arm (controllers/mpc.py, nmpc.py).
+"""Benchmark: linear and nonlinear MPC of the two-link flexible arm (the package controllers/mpc/).
 
 Problem: the two-link test arm, 2 modes per link (12 states, 2 torques), dt = 0.01 s, horizon
 N = 50, Q on hub angles/rates and tip deflections, R = 1e-2, |tau_i| <= 2 N m (active during the
@@ -85,7 +85,7 @@ def linear_closed_loop(ctrl, model, record=False):
         y = (y0 + C @ x)[rows]
         r = MOVE(k * DT)
         if record:  # the QP this step will solve (state estimate after the correction)
-            xh = ctrl._kf.correct(st.x_hat, y)
+            xh = ctrl.estimator.correct(st.x_hat, y)
             qps.append((xh, r, st.u_prev.copy()))
         t0 = time.perf_counter()
         out = ctrl.step(st, y, r)
@@ -144,10 +144,10 @@ def qp_comparison(cond, qps, us_of, solvers):
     """Replay the recorded QPs of `cond` with every solver; reference = polished qpOASES answer."""
     H, A = cond.H, cond.Acon
     data = []
+    q = cond.workspace()  # the condensed QP's own buffers (controllers/mpc/condensed.py)
     for xh, r, u_prev in qps:
         xs, us = us_of(r)
-        cond.fill(xh - xs, xs, us, u_prev)
-        q = cond.qp
+        cond.fill(q, xh - xs, xs, us, u_prev)
         data.append(tuple(np.array(v) for v in (q.g, q.lba, q.uba, q.lbx, q.ubx)))
     ref_solver = QPSolver("ref", "qpoases", H, A, options={"terminationTolerance": 1e-14})
     refs, worst_viol, n_active = [], 0.0, []
@@ -361,7 +361,7 @@ def main() -> None:
     log("QP solver comparison")
     # 2. QP solvers (torque limits only; then with soft deflection + rate limits)
     candidates = ["daqp", "qpoases", "osqp", "proxqp", "piqp", "highs", "qrqp", "ipqp"]
-    qp_rows, viol_a, act_a, refs_a = qp_comparison(ctrl._qp, qps, ctrl.steady_state, candidates)
+    qp_rows, viol_a, act_a, refs_a = qp_comparison(ctrl._condensed, qps, ctrl.steady_state, candidates)
     hp_med, hp_max, hp_err, hp_fail = hpipm_sparse(ctrl, qps, [z[:2] for z in refs_a])
     qp_rows.append(dict(solver="hpipm (sparse OCP form)", available=True, median_ms=hp_med, max_ms=hp_max,
                         err_first_move=hp_err, err_plan=float("nan"), failures=hp_fail))
@@ -369,7 +369,7 @@ def main() -> None:
                         soft_limits={"joint_deflection1": 0.006})
     _, _, _, qps_b = linear_closed_loop(ctrl_b, model, record=True)
     # HiGHS did not return within 400 s on this set (measured): left out rather than hang the run
-    qp_rows_b, viol_b, act_b, _ = qp_comparison(ctrl_b._qp, qps_b, ctrl_b.steady_state,
+    qp_rows_b, viol_b, act_b, _ = qp_comparison(ctrl_b._condensed, qps_b, ctrl_b.steady_state,
                                                 [c for c in candidates if c != "highs"])
     qp_rows_b.append(dict(solver="highs", available=True, error="not run: did not return within 400 s (hangs)"))
 
@@ -378,7 +378,8 @@ def main() -> None:
     # the objective is strongly convex (lambda_min of its Hessian), so a feasible plan whose cost
     # exceeds the optimum by dJ lies within sqrt(2 dJ / lambda_min) of it: that bound is the
     # tolerance for python-control's first move (SLSQP stops on its iteration limit).
-    Hv = ctrl._qp.H[:ctrl._qp.nv, :ctrl._qp.nv] / ctrl._qp.scale
+    cond = ctrl._condensed
+    Hv = cond.H[:cond.nv, :cond.nv] / cond.scale
     lam_min = float(np.linalg.eigvalsh(0.5 * Hv)[0])  # J = v' (Hv / 2) v + ...
     pc = []
     for k in (10, 25):

@@ -379,7 +379,7 @@ def test_gravity_holding_torque_and_absolute_limits(arm):
 
 
 def test_rk4_sensitivities_match_finite_differences(nmpc, design_dynamics):
-    from flexctrl.controllers.nmpc import _sx_rk4
+    from flexctrl.controllers.mpc.integration import _sx_rk4
 
     F = _sx_rk4(design_dynamics, DT, nmpc.substeps)
     rng = np.random.default_rng(3)
@@ -449,7 +449,7 @@ def test_nmpc_gravity_target_is_the_static_equilibrium(arm):
 
 def test_ekf_tracks_the_design_model(design_dynamics):
     ekf = extended_kalman_filter(design_dynamics, dt=DT)
-    from flexctrl.controllers.nmpc import _RK4, _stage_function
+    from flexctrl.controllers.mpc.integration import _RK4, _stage_function
 
     rk4 = _RK4(_stage_function(design_dynamics.n_modes, False), design_dynamics.parameters, 1,
                design_dynamics.n_x, 2, DT, 2)

@@ -52,7 +52,8 @@ def _weight_matrix(name, W, n, ss=None):
     if W.ndim == 1:
         W = np.diag(W)
     if W.shape != (n, n) or not np.all(np.isfinite(W)):
-        raise ParameterError(f"{name} must be a scalar, {n} diagonal weights or a ({n}, {n}) matrix, got shape {W.shape}")
+        raise ParameterError(f"{name} must be a scalar, {n} diagonal weights or a ({n}, {n}) matrix, "
+                             f"got shape {W.shape}")
     if not np.allclose(W, W.T):
         raise ParameterError(f"{name} must be symmetric")
     return W
@@ -269,11 +270,40 @@ def lqg(design: LQRDesign, *, sensors, process_noise=1e-2, measurement_noise=1e-
     kalman = steady_state_kalman(Ad, Bd, Cs, process_noise=process_noise, measurement_noise=measurement_noise,
                                  state_noise=state_noise, sensors=sensors)
     L_pred, obs_poles = kalman.L_pred, kalman.poles
+    Ac, Bc, Cc, Dc = _lqg_matrices(design, Ad, Bd, Cs, L_pred, sensors)
+    ny, dt = len(sensors), design.dt
+    if not isinstance(anti_windup, (bool, np.bool_)):
+        raise ParameterError(f"anti_windup must be True or False, got {anti_windup!r}")
+    Baw = np.zeros((n_x + (n if design.integral else 0), n))
+    Baw[:n_x] = Bd  # the observer sees the applied torque (not optional: DESIGN 4.1)
+    Tt = None
+    if design.integral and anti_windup:
+        Baw[n_x:], Tt = _anti_windup_rows(design.K[:, n_x:], dt, tracking_time)
+    elif tracking_time is not None:
+        raise ParameterError("tracking_time is the LQI's back-calculation constant: it needs an integral design "
+                             "and anti_windup=True; drop it")
+    # initial state: the observer at the state that best explains the first measurement (least
+    # squares), integrators at zero: xc0 @ [y - y0; r - r0] with xc0 = [pinv(C_s) 0; 0 0]
+    xc0 = np.zeros((Ac.shape[0], ny + n))
+    xc0[:n_x, :ny] = np.linalg.pinv(Cs)
+    y0 = np.asarray(model.y0)[rows]
+    r0 = np.asarray(model.configuration, float)
+    info = dict(K=design.K.tolist(), L=L_pred.tolist(), controller_poles=np.asarray(design.poles).tolist(),
+                observer_poles=np.asarray(obs_poles).tolist(), integral=design.integral,
+                anti_windup=bool(design.integral and anti_windup), tracking_time=Tt)
+    return LinearController(name="LQI" if design.integral else "LQG", dt=dt, sensors=sensors, n_joints=n, Ac=Ac,
+                            Bc=Bc, Cc=Cc, Dc=Dc, y0=y0, r0=r0, u0=np.asarray(model.u0, float), xc0=xc0,
+                            info=info, Baw=Baw)
+
+
+def _lqg_matrices(design: LQRDesign, Ad, Bd, Cs, L_pred, sensors):
+    """(Ac, Bc, Cc, Dc) of the LQG/LQI controller on inputs [y - y0; r - r0] (see :func:`lqg`)."""
+    ss = design.model.ss
+    n_x, n = ss.nstates, ss.ninputs
     Kx = design.K[:, :n_x]
     ff = Kx @ design.Nx + design.Nu  # reference feed-forward
-    ny = len(sensors)
+    ny, dt = len(sensors), design.dt
     theta_names = [f"theta{i + 1}" for i in range(n)]
-    dt = design.dt
     if design.integral:
         Kz = design.K[:, n_x:]
         Cc = np.hstack([-Kx, -Kz])
@@ -295,26 +325,4 @@ def lqg(design: LQRDesign, *, sensors, process_noise=1e-2, measurement_noise=1e-
         Ac = Ad - L_pred @ Cs - Bd @ Kx
         Bc = np.hstack([L_pred, Bd @ ff])
     Dc = np.hstack([np.zeros((n, ny)), ff])
-    if not isinstance(anti_windup, (bool, np.bool_)):
-        raise ParameterError(f"anti_windup must be True or False, got {anti_windup!r}")
-    Baw = np.zeros((n_x + (n if design.integral else 0), n))
-    Baw[:n_x] = Bd  # the observer sees the applied torque (not optional: DESIGN 4.1)
-    Tt = None
-    if design.integral and anti_windup:
-        Baw[n_x:], Tt = _anti_windup_rows(design.K[:, n_x:], dt, tracking_time)
-    elif tracking_time is not None:
-        raise ParameterError("tracking_time is the LQI's back-calculation constant: it needs an integral design "
-                             "and anti_windup=True; drop it")
-    # initial state: the observer at the state that best explains the first measurement (least
-    # squares), integrators at zero: xc0 @ [y - y0; r - r0] with xc0 = [pinv(C_s) 0; 0 0]
-    xc0 = np.zeros((Ac.shape[0], ny + n))
-    xc0[:n_x, :ny] = np.linalg.pinv(Cs)
-
-    y0 = np.asarray(model.y0)[rows]
-    r0 = np.asarray(model.configuration, float)
-    info = dict(K=design.K.tolist(), L=L_pred.tolist(), controller_poles=np.asarray(design.poles).tolist(),
-                observer_poles=np.asarray(obs_poles).tolist(), integral=design.integral,
-                anti_windup=bool(design.integral and anti_windup), tracking_time=Tt)
-    return LinearController(name="LQI" if design.integral else "LQG", dt=dt, sensors=sensors, n_joints=n, Ac=Ac,
-                            Bc=Bc, Cc=Cc, Dc=Dc, y0=y0, r0=r0, u0=np.asarray(model.u0, float), xc0=xc0,
-                            info=info, Baw=Baw)
+    return Ac, Bc, Cc, Dc

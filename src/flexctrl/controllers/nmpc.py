@@ -7,7 +7,6 @@ the extended Kalman filter in :mod:`~flexctrl.controllers.mpc.estimators`, the R
 """
 
 from .mpc.estimators import EKFState, ExtendedKalmanFilter, StateEstimator, extended_kalman_filter
-from .mpc.integration import _RK4, _sx_rk4, _stage_function  # noqa: F401 - kept for the integrator's tests
 from .mpc.nonlinear import NMPCState, NMPCWorkspace, NonlinearMPC
 from .mpc.nonlinear_design import nonlinear_mpc
 from .mpc.solution import MPCSolution

@@ -17,7 +17,8 @@ __all__ = ["joint_pd"]
 
 
 def _gains(name, value, n):
-    v = np.broadcast_to(np.asarray(value, dtype=float), (n,)).copy() if np.ndim(value) == 0 else np.asarray(value, float)
+    v = np.asarray(value, dtype=float)
+    v = np.full(n, float(v)) if v.ndim == 0 else v
     if v.shape != (n,) or not np.all(np.isfinite(v)) or np.any(v < 0):
         raise ParameterError(f"{name} must be a non-negative number or {n} of them (one per joint), got {value!r}")
     return v

@@ -68,9 +68,10 @@ torque is the documented fallback:
 1. with hard output limits: the same problem with those limits made soft (status SOFTENED,
    reason "... fallback: soft output limits");
 2. otherwise (status INFEASIBLE or SOLVER_FAILED) ``fallback="lqr"`` (default): the LQR move
-   u0 + u_s - K e_0 projected onto the actuator limits (torque box intersected with the rate box; where the two contradict, the torque
-   box wins, since that is the physical one); or ``fallback="shifted"``: the next move of the last
-   successful plan (while one is left), projected the same way, else the LQR move.
+   u0 + u_s - K e_0 projected onto the actuator limits (torque box intersected with the rate box;
+   where the two contradict, the torque box wins, since that is the physical one); or
+   ``fallback="shifted"``: the next move of the last successful plan (while one is left),
+   projected the same way, else the LQR move.
 
 State estimate
 --------------

@@ -1,4 +1,4 @@
-"""The builder of the nonlinear MPC, :func:`nonlinear_mpc` (problem and methods: :mod:`flexctrl.controllers.mpc.nonlinear`).
+"""The builder of the nonlinear MPC, :func:`nonlinear_mpc` (the problem: :mod:`~flexctrl.controllers.mpc.nonlinear`).
 
 The build follows the data flow: the linearisation at the design configuration (dict weights, the
 terminal weight P and the fallback LQR), the estimator, then the solver prototypes (RTI's QP or
