@@ -32,11 +32,11 @@ def _methods() -> tuple[str, ...]:
     return ("scipy", "slycot") if control.slycot_check() else ("scipy",)
 
 
-def _pbh_deficient(A, M, lam, *, stacked: str) -> bool:
-    """True if [A - lam I, M] (``stacked="columns"``) or [A - lam I; M] ("rows") loses rank."""
+def _pbh_deficient(A, side, lam, *, stacked: str) -> bool:
+    """True if [A - lam I, side] (``stacked="columns"``) or [A - lam I; side] ("rows") loses rank."""
     n = A.shape[0]
     Z = A - lam * np.eye(n)
-    T = np.hstack([Z, M]) if stacked == "columns" else np.vstack([Z, M])
+    T = np.hstack([Z, side]) if stacked == "columns" else np.vstack([Z, side])
     sv = np.linalg.svd(T, compute_uv=False)
     return bool(sv[n - 1] <= _RANK_TOL * max(1.0, sv[0]))
 

@@ -401,8 +401,9 @@ class LinearMPC:
             Torque applied at the previous sample [N m] (for the rate limit); default: the
             steady-state torque of ``r``.
         warm_start : MPCState, optional
-            A running state whose last solution seeds the solver (and whose workspace is used;
-            without one a fresh workspace is made).
+            A running state whose last solution seeds the solver and whose workspace is used.
+            Without one a fresh workspace is made (~0.8 ms for the benchmark's N = 50 QP): pass
+            a state from :meth:`start` to solve repeatedly.
 
         Returns
         -------
