@@ -1,5 +1,8 @@
 """Linear model predictive control on the discretised coupled model (DESIGN §4), QPs solved by CasADi.
 
+(Slightly over 500 lines on purpose: most of it is this problem statement and the numpydoc of
+:class:`LinearMPC`; the code itself is the controller's step, its solve and fallbacks.)
+
 Problem solved at every sample
 ------------------------------
 The design model (a :class:`~flexctrl.models.linearize.CoupledModel`, deviation variables about
