@@ -87,13 +87,24 @@ def _fmt(eigs) -> str:
         (", ..." if len(vals) > 6 else "")
 
 
-def _solve(fn, what: str, *args, check=None):
+def _stabilising(poles, discrete: bool) -> bool:
+    p = np.asarray(poles, complex)
+    return bool(np.all(np.abs(p) < 1.0)) if discrete else bool(np.all(p.real < 0.0))
+
+
+def _solve(fn, what: str, *args, check=None, discrete: bool = True):
     errors = []
     for method in _methods():
         try:
-            return fn(*args, method=method)
+            out = fn(*args, method=method)
         except Exception as exc:  # noqa: BLE001 - each back end raises its own types (LinAlgError, Slycot*)
             errors.append(f"{method}: {' '.join(str(exc).split())[:200]}")
+            continue
+        # a back end may return a solution that leaves a mode on the stability boundary (a rigid mode
+        # the weight does not see, with modal damping elsewhere): that is not a stabilising solution
+        if _stabilising(out[2], discrete):
+            return out
+        errors.append(f"{method}: the solution it returned is not stabilising")
     reason = check() if check is not None else ""
     if reason:
         raise ParameterError(f"{what}: no stabilising Riccati solution exists for these data: {reason}")
@@ -113,7 +124,7 @@ def dlqr(A, B, Q, R):
 def lqr(A, B, Q, R):
     """``control.lqr(A, B, Q, R)`` -> (K, S, closed-loop poles), by the module's back-end policy."""
     K, S, E = _solve(control.lqr, "continuous LQR (control.lqr)", A, B, Q, R,
-                     check=lambda: diagnose(A, B, Q, discrete=False))
+                     check=lambda: diagnose(A, B, Q, discrete=False), discrete=False)
     return np.asarray(K), np.asarray(S), np.asarray(E)
 
 
