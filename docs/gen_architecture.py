@@ -50,7 +50,8 @@ END = "<!-- END GENERATED -->"
 #: The pipeline, first stage first: (stage, packages in it). A package is ``flexctrl.<name>`` for a
 #: top-level module or sub-package; ``flexctrl`` itself is the top-level export table.
 STAGES: tuple[tuple[str, tuple[str, ...]], ...] = (
-    ("foundation", ("flexctrl.errors", "flexctrl._lazy", "flexctrl._casadi", "flexctrl.io")),
+    ("foundation", ("flexctrl.errors", "flexctrl._lazy", "flexctrl._casadi", "flexctrl.io", "flexctrl.jsonio",
+                    "flexctrl.integrators")),
     ("params", ("flexctrl.params",)),
     ("modal", ("flexctrl.modal",)),
     ("models", ("flexctrl.models",)),

@@ -254,8 +254,11 @@ def _build(data: dict, source: str, problems: list[Problem]) -> Design | None:
             limit = _per_link("maneuver.torque_limit", m["torque_limit"], n, problems)
             if limit and arm.gravity > 0 and maneuver is not None:
                 for which in ("start", "goal"):
-                    with np.errstate(all="ignore"):  # extreme arms: refused by the validation's scale checks
-                        hold = np.abs(_rigid_holding_torque(arm, getattr(maneuver, which)))
+                    try:
+                        with np.errstate(all="ignore"):  # extreme arms: refused by the validation's scale checks
+                            hold = np.abs(_rigid_holding_torque(arm, getattr(maneuver, which)))
+                    except OverflowError:  # Python floats (inertia ~ l^2) past 1e308: the scale checks say so
+                        continue
                     if np.all(np.isfinite(hold)) and np.any(hold > np.array(limit)):
                         problems.append(Problem("maneuver.torque_limit", f"infeasible: holding the arm at the {which} "
                                                 f"needs about {np.round(hold, 3).tolist()} N m against gravity, more "
