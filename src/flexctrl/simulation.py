@@ -40,7 +40,7 @@ from .integrators import MAX_UNROLLED_SUBSTEPS, resolve_compile, rk4
 from .maneuver import Maneuver
 from .performance import Metrics, metrics
 from .models.arm import ArmDynamics
-from .models.discretize import zoh
+from .models.discretize import check_delay, zoh
 from .models.linearize import CoupledModel, static_equilibrium
 
 __all__ = ["Maneuver", "SimulationResult", "Metrics", "simulate", "metrics", "rk4_substeps", "JOINT_RATE_BOUND",
@@ -341,7 +341,6 @@ def simulate(controller, plant, *, t_final: float, reference: Callable[[float], 
         raise ParameterError(f"t_final must be a positive duration in seconds, got {t_final!r}")
     # the one delay check (shared with the loop analysis); imported here because the robustness
     # package imports this module at load time
-    from .robustness.closed_loop import check_delay
 
     dt = float(controller.dt)
     delay = check_delay(delay)

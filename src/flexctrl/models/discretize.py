@@ -1,4 +1,7 @@
-"""Discretisation of the linear models: the one zero-order-hold convention.
+"""Discretisation of the linear models: the one zero-order-hold convention, and computation delay.
+
+:func:`delay_augmented` and :func:`check_delay` (whole samples between sampling y[k] and applying
+u[k], DESIGN 4.1) live here, below simulation and robustness, which both use them.
 
 :func:`zoh` samples a continuous StateSpace ``x' = A x + B u, y = C x + D u`` with a zero-order
 hold on its inputs (u constant over each period [k dt, (k + 1) dt)) and the output sampled at
@@ -29,7 +32,7 @@ import numpy as np
 
 from ..errors import ParameterError
 
-__all__ = ["zoh", "clear_zoh_cache", "ZOH_CACHE_SIZE"]
+__all__ = ["zoh", "clear_zoh_cache", "ZOH_CACHE_SIZE", "delay_augmented", "check_delay"]
 
 #: entries of the (Ad, Bd) cache of :func:`zoh`
 ZOH_CACHE_SIZE = 64
@@ -97,3 +100,51 @@ def zoh(ss: control.StateSpace, dt: float) -> control.StateSpace:
     return control.ss(Ad.copy(), Bd.copy(), np.array(ss.C, float), np.array(ss.D, float), dt,
                       states=list(ss.state_labels), inputs=list(ss.input_labels), outputs=list(ss.output_labels),
                       name=f"{ss.name}$sampled")
+
+
+def delay_augmented(Ad: np.ndarray, Bd: np.ndarray, C: np.ndarray, delay: int):
+    """The sampled plant with ``delay`` whole samples of computation delay at its input.
+
+    Convention (DESIGN 4.1): the controller samples y[k] and computes u[k]; the plant receives it
+    ``delay`` periods later, u_applied[k] = u[k - delay]. The delay is a chain of ``delay`` input
+    buffers b_1 ... b_d (n_u each) appended to the plant state:
+
+        b_1+ = u,  b_i+ = b_(i-1),  x+ = Ad x + Bd b_d,  y = C x,
+
+    so every function of a sampled plant (closed loop, loops broken at an input, margins) applies
+    unchanged to ``(Ad_aug, Bd_aug, C_aug)``. ``delay = 0`` returns the arguments unchanged.
+
+    Parameters
+    ----------
+    Ad, Bd, C : numpy.ndarray, shapes (n, n), (n, m), (p, n)
+        ZOH-discretised plant.
+    delay : int
+        Whole samples of delay, >= 0.
+
+    Returns
+    -------
+    Ad_aug, Bd_aug, C_aug : numpy.ndarray, shapes (n + d m, n + d m), (n + d m, m), (p, n + d m)
+        States ordered [x; b_1; ...; b_d].
+    """
+    d = check_delay(delay)
+    if d == 0:
+        return Ad, Bd, C
+    n, m = Bd.shape
+    N = n + d * m
+    A = np.zeros((N, N))
+    A[:n, :n] = Ad
+    A[:n, n + (d - 1) * m:] = Bd
+    for i in range(1, d):
+        A[n + i * m:n + (i + 1) * m, n + (i - 1) * m:n + i * m] = np.eye(m)
+    B = np.zeros((N, m))
+    B[n:n + m] = np.eye(m)
+    Cg = np.hstack([C, np.zeros((C.shape[0], d * m))])
+    return A, B, Cg
+
+
+def check_delay(delay) -> int:
+    """``delay`` as an int >= 0 (ParameterError naming it otherwise)."""
+    if isinstance(delay, bool) or not isinstance(delay, (int, np.integer)) or delay < 0:
+        raise ParameterError(f"delay must be a whole number of samples >= 0 (0: no computation delay, "
+                             f"1: u[k] applied one period after y[k] is sampled), got {delay!r}")
+    return int(delay)

@@ -22,58 +22,12 @@ from scipy.linalg.lapack import dgeev as _dgeev
 
 from ..controllers.base import LinearController, sensor_rows
 from ..errors import ParameterError
-from ..models.discretize import zoh
+from ..models.discretize import check_delay, delay_augmented, zoh  # noqa: F401 - re-exported
 from ..models.linearize import CoupledModel
 
 __all__ = ["closed_loop", "closed_loop_matrix", "closed_loop_poles", "closed_loop_modes", "delay_augmented"]
 
 
-def delay_augmented(Ad: np.ndarray, Bd: np.ndarray, C: np.ndarray, delay: int):
-    """The sampled plant with ``delay`` whole samples of computation delay at its input.
-
-    Convention (DESIGN 4.1): the controller samples y[k] and computes u[k]; the plant receives it
-    ``delay`` periods later, u_applied[k] = u[k - delay]. The delay is a chain of ``delay`` input
-    buffers b_1 ... b_d (n_u each) appended to the plant state:
-
-        b_1+ = u,  b_i+ = b_(i-1),  x+ = Ad x + Bd b_d,  y = C x,
-
-    so every function of a sampled plant (closed loop, loops broken at an input, margins) applies
-    unchanged to ``(Ad_aug, Bd_aug, C_aug)``. ``delay = 0`` returns the arguments unchanged.
-
-    Parameters
-    ----------
-    Ad, Bd, C : numpy.ndarray, shapes (n, n), (n, m), (p, n)
-        ZOH-discretised plant.
-    delay : int
-        Whole samples of delay, >= 0.
-
-    Returns
-    -------
-    Ad_aug, Bd_aug, C_aug : numpy.ndarray, shapes (n + d m, n + d m), (n + d m, m), (p, n + d m)
-        States ordered [x; b_1; ...; b_d].
-    """
-    d = check_delay(delay)
-    if d == 0:
-        return Ad, Bd, C
-    n, m = Bd.shape
-    N = n + d * m
-    A = np.zeros((N, N))
-    A[:n, :n] = Ad
-    A[:n, n + (d - 1) * m:] = Bd
-    for i in range(1, d):
-        A[n + i * m:n + (i + 1) * m, n + (i - 1) * m:n + i * m] = np.eye(m)
-    B = np.zeros((N, m))
-    B[n:n + m] = np.eye(m)
-    Cg = np.hstack([C, np.zeros((C.shape[0], d * m))])
-    return A, B, Cg
-
-
-def check_delay(delay) -> int:
-    """``delay`` as an int >= 0 (ParameterError naming it otherwise)."""
-    if isinstance(delay, bool) or not isinstance(delay, (int, np.integer)) or delay < 0:
-        raise ParameterError(f"delay must be a whole number of samples >= 0 (0: no computation delay, "
-                             f"1: u[k] applied one period after y[k] is sampled), got {delay!r}")
-    return int(delay)
 
 
 def closed_loop_matrix(controller: LinearController, Ad: np.ndarray, Bd: np.ndarray, Cs: np.ndarray, *,
