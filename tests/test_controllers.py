@@ -10,6 +10,7 @@ import scipy.linalg
 import pytest
 
 from flexctrl.controllers.lqr import lqg, lqr_design
+from flexctrl.errors import ParameterError
 from flexctrl.controllers.pd import joint_pd
 from flexctrl.controllers.shaping import input_shaper
 from flexctrl.models.arm import arm_dynamics
@@ -332,3 +333,11 @@ def test_bad_input(design):
         simulate(_pd(), design, t_final=-1.0, reference=lambda t: np.zeros(2))
     with pytest.raises(ValueError, match="duration"):
         Maneuver(start=(0.0,), goal=(1.0,), duration=-1.0)
+
+
+def test_lqr_design_on_a_link_model_says_how_to_make_the_one_link_arm():
+    from flexctrl.models.link import link_model
+
+    lm = link_model(two_link_arm(), 1, n_modes=2)
+    with pytest.raises(ParameterError, match=r"link model of link 2.*coupled_model\(flexctrl.Arm\(links=\(arm.links\[1\],\)"):
+        lqr_design(lm, {"theta2": 1.0}, 1.0, dt=DT)

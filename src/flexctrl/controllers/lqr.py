@@ -1,7 +1,7 @@
 """LQR, LQI and LQG designs on the coupled model (python-control does the Riccati work).
 
 Designs are discrete-time, at the controller's sample period ``dt``: the design model's
-StateSpace is discretised with a zero-order hold (``control.c2d``), the gain comes from
+StateSpace is discretised with a zero-order hold (:func:`flexctrl.models.discretize.zoh`), the gain comes from
 ``control.dlqr`` and the Kalman gain from ``control.dlqe`` (through :mod:`flexctrl.controllers.riccati`,
 which fixes the back-end policy: scipy first, then slycot where installed).
 
@@ -21,10 +21,10 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 
-import control
 import numpy as np
 
 from ..errors import ParameterError, SolverError
+from ..models.discretize import zoh
 from ..models.linearize import CoupledModel
 from . import riccati
 from .base import LinearController, sensor_rows
@@ -60,6 +60,17 @@ def _weight_matrix(name, W, n, ss=None):
 
 
 def _check_model(model):
+    from ..models.link import LinkModel
+
+    if isinstance(model, LinkModel):
+        # a link model holds the hubs of the links before it still and has no operating point, so a
+        # controller designed on it would not be the one that runs on the arm: say how to get that one
+        raise ParameterError(
+            f"model is the link model of link {model.index + 1}; design on the one-link arm instead: "
+            f"flexctrl.coupled_model(flexctrl.Arm(links=(arm.links[{model.index}],), payload=...), [0.0], "
+            f"n_modes={len(model.omega)}) (a one-link arm: its signals are theta1, tau1, ...; give it the "
+            "payload the link carries, or its lumped tip body as a Payload)"
+        )
     if not isinstance(model, CoupledModel):
         raise ParameterError(
             f"model must be a CoupledModel (flexctrl.coupled_model(...)), got {type(model).__name__}; a single "
@@ -156,7 +167,7 @@ def lqr_design(model: CoupledModel, Q, R, *, dt: float, integral: bool = False,
     Rm = _weight_matrix("R", R, n)
     if np.any(np.linalg.eigvalsh(Rm) <= 0):
         raise ParameterError("R must be positive definite")
-    sysd = control.c2d(ss, dt, method="zoh")
+    sysd = zoh(ss, dt)
     Ad, Bd = np.asarray(sysd.A), np.asarray(sysd.B)
     A, B = np.asarray(ss.A), np.asarray(ss.B)
     maps = steady_state_maps(ss, [f"theta{i + 1}" for i in range(n)])
@@ -265,7 +276,7 @@ def lqg(design: LQRDesign, *, sensors, process_noise=1e-2, measurement_noise=1e-
     rows = sensor_rows(ss, sensors)
     n_x, n = ss.nstates, ss.ninputs
     Cs = np.asarray(ss.C)[rows]
-    sysd = control.c2d(ss, design.dt, method="zoh")
+    sysd = zoh(ss, design.dt)
     Ad, Bd = np.asarray(sysd.A), np.asarray(sysd.B)
     kalman = steady_state_kalman(Ad, Bd, Cs, process_noise=process_noise, measurement_noise=measurement_noise,
                                  state_noise=state_noise, sensors=sensors)

@@ -4,7 +4,8 @@ Kept in one small module so that the project's single integrator (``flexctrl.int
 RK4 with sensitivities and one JIT policy) can replace it in one place. Three pieces:
 
 * :func:`_stage_function` - (x, u, p) -> (x_dot, df/dx, df/du) of an arm structure, CasADi SX,
-  JIT-compiled to C when asked (``-O1``; cached per structure and process, at most 16).
+  JIT-compiled to C when asked through :func:`flexctrl.integrators.jit_compile` (the one JIT
+  policy: its flags, its build folder removed; cached per structure and process, at most 16).
 * :class:`_RK4` - x+ = F(x, u) by ``substeps`` classical RK4 steps for n points at once, with the
   exact Jacobians dF/dx, dF/du propagated through the stages. An instance is a *workspace* (numpy
   buffers bound to a CasADi ``FunctionBuffer``): :meth:`_RK4.copy` gives another one on the same
@@ -15,14 +16,12 @@ RK4 with sensitivities and one JIT policy) can replace it in one place. Three pi
 from __future__ import annotations
 
 import functools
-import os
-import shutil
-import tempfile
 
 import casadi as ca
 import numpy as np
 
-from ...errors import ParameterError, SolverError
+from ...errors import ParameterError
+from ...integrators import jit_compile
 from ...models.arm import ArmDynamics
 
 __all__ = ["check_substeps"]
@@ -39,18 +38,9 @@ def _stage_function(n_modes: tuple[int, ...], compiled: bool) -> ca.Function:
     p = ca.SX.sym("p", sym.n_p)
     f = sym.forward_dynamics(x, u, p)
     A, B, _ = sym.linearization(x, u, p)  # analytic chain rule of arm.py: exact, and a small graph
-    if not compiled:
-        return ca.Function("arm_stage", [x, u, p], [f, A, B], ["x", "u", "p"], ["f", "A", "B"])
-    compiler = shutil.which("gcc") or shutil.which("cc")
-    if compiler is None:
-        raise SolverError("compile=True needs a C compiler (gcc or cc) on PATH; pass compile=False")
-    opts = {"jit": True, "compiler": "shell", "jit_cleanup": True,
-            "jit_options": {"compiler": compiler, "flags": ["-O1"],
-                            "directory": tempfile.mkdtemp(prefix="flexctrl_nmpc_") + os.sep}}
-    try:
-        return ca.Function("arm_stage_jit", [x, u, p], [f, A, B], ["x", "u", "p"], ["f", "A", "B"], opts)
-    except RuntimeError as exc:  # compiler failures surface as RuntimeError
-        raise SolverError(f"compiling the NMPC stage function failed: {exc}") from exc
+    stage = ca.Function("arm_stage", [x, u, p], [f, A, B], ["x", "u", "p"], ["f", "A", "B"])
+    # the project's one JIT policy (flexctrl.integrators): same flags, its build folder removed
+    return jit_compile(stage, name="arm_stage_jit") if compiled else stage
 
 
 class _MappedStage:

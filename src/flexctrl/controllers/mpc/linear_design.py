@@ -10,10 +10,10 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-import control
 import numpy as np
 
 from ...errors import ParameterError, SolverError
+from ...models.discretize import zoh
 from ...models.linearize import CoupledModel
 from .. import riccati
 from ..lqr import _check_model
@@ -114,7 +114,7 @@ def linear_mpc(model: CoupledModel, *, dt: float, horizon: int, Q, R, P=None, to
     model : CoupledModel
         Design model (deviation variables about its operating point).
     dt : float
-        Sample period [s] (ZOH discretisation, ``control.c2d``).
+        Sample period [s] (ZOH discretisation, :func:`flexctrl.models.discretize.zoh`).
     horizon : int
         Prediction horizon N [samples] (N dt seconds).
     Q : array_like or dict
@@ -201,7 +201,7 @@ def linear_mpc(model: CoupledModel, *, dt: float, horizon: int, Q, R, P=None, to
     preview = check_flag("preview", preview)
     Qm = symmetric_weight("Q", Q, n_x, ss)
     Rm = symmetric_weight("R", R, n, definite=True)
-    sysd = control.c2d(ss, dt, method="zoh")
+    sysd = zoh(ss, dt)
     Ad, Bd = np.asarray(sysd.A), np.asarray(sysd.B)
     K_lqr, Pm = _lqr_and_terminal_weight(Ad, Bd, Qm, Rm, P)
     tl = positive_vector("torque_limit", torque_limit, n, unit="N m")
