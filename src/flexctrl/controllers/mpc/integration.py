@@ -1,16 +1,17 @@
 """The NMPC's integrator: RK4 over one sample with exact sensitivities, and the JIT policy of its stage function.
 
-Kept in one small module so that the project's single integrator (``flexctrl.integrators``, one
-RK4 with sensitivities and one JIT policy) can replace it in one place. Three pieces:
-
 * :func:`_stage_function` - (x, u, p) -> (x_dot, df/dx, df/du) of an arm structure, CasADi SX,
   JIT-compiled to C when asked through :func:`flexctrl.integrators.jit_compile` (the one JIT
   policy: its flags, its build folder removed; cached per structure and process, at most 16).
 * :class:`_RK4` - x+ = F(x, u) by ``substeps`` classical RK4 steps for n points at once, with the
-  exact Jacobians dF/dx, dF/du propagated through the stages. An instance is a *workspace* (numpy
-  buffers bound to a CasADi ``FunctionBuffer``): :meth:`_RK4.copy` gives another one on the same
-  compiled function, which is what a controller's ``start()`` puts into each running state.
-* :func:`_sx_rk4` - the same RK4 map as a CasADi SX Function (for IPOPT, which differentiates it).
+  exact Jacobians dF/dx, dF/du propagated through the stages from the arm's analytic linearisation.
+  It is not :func:`flexctrl.integrators.rk4_with_sensitivities` on purpose: CasADi's AD through the
+  symbolic LDL solve makes a larger graph than the hand-derived chain rule (19,578 against 14,190
+  instructions for 2 links x 3 modes), and this map runs at every RTI iteration. An instance is a
+  *workspace* (numpy buffers bound to a CasADi ``FunctionBuffer``): :meth:`_RK4.copy` gives another
+  one on the same compiled function, which is what a controller's ``start()`` puts into each state.
+* :func:`_sx_rk4` - the same RK4 map as a CasADi SX Function (for IPOPT, which differentiates it):
+  the project's one RK4, :func:`flexctrl.integrators.rk4`.
 """
 
 from __future__ import annotations
@@ -21,7 +22,7 @@ import casadi as ca
 import numpy as np
 
 from ...errors import ParameterError
-from ...integrators import jit_compile
+from ...integrators import jit_compile, rk4
 from ...models.arm import ArmDynamics
 
 __all__ = ["check_substeps"]
@@ -124,19 +125,9 @@ class _RK4:
 
 
 def _sx_rk4(dynamics: ArmDynamics, dt: float, substeps: int) -> ca.Function:
-    """The same RK4 map as a CasADi SX Function (for IPOPT, which differentiates it itself)."""
-    sym, p = dynamics.symbolic, ca.DM(dynamics.parameters)
-    x = ca.SX.sym("x", dynamics.n_x)
-    u = ca.SX.sym("u", dynamics.n_links)
-    h = dt / substeps
-    xk = x
-    for _ in range(substeps):
-        k1 = sym.forward_dynamics(xk, u, p)
-        k2 = sym.forward_dynamics(xk + 0.5 * h * k1, u, p)
-        k3 = sym.forward_dynamics(xk + 0.5 * h * k2, u, p)
-        k4 = sym.forward_dynamics(xk + h * k3, u, p)
-        xk = xk + (h / 6.0) * (k1 + 2 * k2 + 2 * k3 + k4)
-    return ca.Function("rk4", [x, u], [xk], ["x", "u"], ["xf"])
+    """The same RK4 map as a CasADi SX Function (for IPOPT, which differentiates it itself): the
+    project's one RK4 (:func:`flexctrl.integrators.rk4`) on the arm's bound right-hand side."""
+    return rk4(dynamics.forward_dynamics, dt, substeps=substeps, graph="sx", name="rk4")
 
 
 def check_substeps(substeps) -> int:
