@@ -66,7 +66,11 @@ def test_missing_sections_and_infeasible_limits():
     assert "arm" in probs
     grav = (DESIGNS / "vertical_gravity.toml").read_text().replace("torque_limit = [10.0, 4.0]",
                                                                    "torque_limit = [0.5, 4.0]")
-    assert "infeasible" in _problems(grav)["maneuver.torque_limit"]
+    from flexctrl.design.validation import validate_design
+
+    with pytest.raises(DesignError) as err:  # the full validation (check and run) holds the gravity estimate
+        validate_design(load_design(None, text=grav), feasibility=False)
+    assert "infeasible" in {p.path: p.message for p in err.value.problems}["maneuver.torque_limit"]
 
 
 def test_overrides():

@@ -213,7 +213,7 @@ def test_architecture_analysis_lists_imports_against_the_pipeline(tmp_path):
         "robustness/__init__.py": '"""Robustness."""\n',
         "robustness/truth.py": "from .. import __version__\n",
         "design/__init__.py": '"""Design files: :mod:`.schema` and :func:`~flexctrl.design.loader.load`."""\n',
-        "integrators.py": '"""One RK4."""\nfrom .models import arm\n',
+        "newstage.py": '"""A module no stage names."""\nfrom .models import arm\n',
         "broken.py": "def (:\n",
     })
     graph = gen.import_graph(src)
@@ -230,7 +230,7 @@ def test_architecture_analysis_lists_imports_against_the_pipeline(tmp_path):
                        ("flexctrl.controllers.pd", "flexctrl.design", "typing"),
                        ("flexctrl.robustness.truth", "flexctrl", "module")}
     # an undeclared package sits in the earliest stage its imports allow, marked inferred
-    new = graph.packages["flexctrl.integrators"]
+    new = graph.packages["flexctrl.newstage"]
     assert new.inferred and new.stage == graph.packages["flexctrl.models"].stage
     assert graph.packages["flexctrl.design"].summary == "Design files: `.schema` and `load`."
     assert len(graph.unreadable) == 1 and "broken.py" in graph.unreadable[0]

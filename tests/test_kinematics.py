@@ -95,7 +95,7 @@ def test_velocities_equal_central_differences_of_the_hand_positions():
 
 @pytest.mark.parametrize("a, b", ANGLES)
 def test_gravity_torque_of_the_rigid_chain_by_hand_and_equal_to_the_loader_estimate(a, b):
-    from flexctrl.design.loader import _rigid_holding_torque  # the loader, on the one kinematics copy
+    from flexctrl.design.feasibility import _rigid_holding_torque  # the feasibility check, on the one kinematics copy
 
     arm = two_link_arm(gravity=9.81)
     g, (k1, k2), pl = arm.gravity, arm.links, arm.payload

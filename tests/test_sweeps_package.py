@@ -286,16 +286,13 @@ def test_failed_margin_is_flagged_and_told_apart_from_unstable(arm, lqg_ctl, mon
 # ------------------------------------------------------------------------------------------
 
 
-def test_picklable_controller_takes_an_array_xc0_as_it_is_and_probes_a_closure(lqg_ctl):
+def test_picklable_controller_ships_the_array_xc0_as_it_is(lqg_ctl):
     ny, n = len(lqg_ctl.sensors), lqg_ctl.n_joints
     X0 = np.arange(lqg_ctl.Ac.shape[0] * (ny + n), dtype=float).reshape(lqg_ctl.Ac.shape[0], ny + n)
     as_array = dataclasses.replace(lqg_ctl, xc0=X0)
     assert picklable_controller(as_array).xc0 is X0
-    probed = picklable_controller(lqg_ctl)  # the LQG's closure: replaced by the linear map it computes
-    pickle.dumps(probed)
-    rng = np.random.default_rng(0)
-    dy, dr = rng.standard_normal(ny), rng.standard_normal(n)
-    np.testing.assert_allclose(probed.xc0(dy, dr), lqg_ctl.xc0(dy, dr), rtol=1e-12, atol=1e-14)
+    back = pickle.loads(pickle.dumps(picklable_controller(lqg_ctl)))  # the LQG's own xc0 is a matrix too
+    np.testing.assert_array_equal(back.xc0, lqg_ctl.xc0)
 
 
 def test_to_csv_gets_the_usual_file_mode(arm, pd, tmp_path):

@@ -138,6 +138,32 @@ def _robustness(design, out: list) -> None:
                                                 f"spread <= {hi - 1:g}"))
 
 
+def _rigid_holding_torque(arm, angles) -> np.ndarray:
+    """Gravity torque of the rigid arm at joint angles ``angles`` [rad] (a feasibility estimate) [N m].
+
+    tau_i = g sum over the bodies beyond joint i of m_b (x_b - x_joint_i), from the one copy of the
+    planar kinematics (:func:`flexctrl.models.arm.kinematics.rigid_chain`).
+    """
+    from ..models.arm.kinematics import rigid_chain
+
+    chain = rigid_chain(arm.links, arm.payload, angles)
+    return np.array([arm.gravity * sum(b.mass * (b.centre[0] - chain.pose.joints[i][0])
+                                       for b in chain.bodies if b.link >= i) for i in range(arm.n_links)])
+
+
+def _holding_torque(design, out: list) -> None:
+    """The torque limit must hold the (rigid) arm against gravity at the start and the goal."""
+    arm, man, limit = design.arm, design.maneuver, design.torque_limit
+    if not (arm.gravity > 0 and man is not None and limit is not None):
+        return
+    for which in ("start", "goal"):
+        hold = np.abs(_rigid_holding_torque(arm, getattr(man, which)))
+        if np.any(hold > np.asarray(limit)):
+            out.append(Problem("maneuver.torque_limit", f"infeasible: holding the arm at the {which} needs about "
+                                                        f"{[float(f'{h:.4g}') for h in hold]} N m against gravity, "
+                                                        f"more than the limit {list(limit)}"))
+
+
 def check_scales(design) -> list[Problem]:
     """Arithmetic checks of a loaded design (see module docstring); no model is built."""
     out: list[Problem] = []
@@ -156,6 +182,8 @@ def check_scales(design) -> list[Problem]:
         ok = False
     if ok:
         _groups(design, out)
+    if ok and not out:  # on a physical scale only: beyond it the problems above name the key that is off
+        _holding_torque(design, out)
     if design.robustness is not None:
         _robustness(design, out)
     if design.maneuver is not None:

@@ -187,19 +187,6 @@ def _output_names(n: int) -> list[str]:
     return list(output_names(n))
 
 
-def _rigid_holding_torque(arm: Arm, angles) -> np.ndarray:
-    """Gravity torque of the rigid arm at joint angles ``angles`` [rad] (a feasibility estimate) [N m].
-
-    tau_i = g sum over the bodies beyond joint i of m_b (x_b - x_joint_i), from the one copy of the
-    planar kinematics (:func:`flexctrl.models.arm.kinematics.rigid_chain`).
-    """
-    from ..models.arm.kinematics import rigid_chain
-
-    chain = rigid_chain(arm.links, arm.payload, angles)
-    return np.array([arm.gravity * sum(b.mass * (b.centre[0] - chain.pose.joints[i][0])
-                                       for b in chain.bodies if b.link >= i) for i in range(arm.n_links)])
-
-
 def _build(data: dict, source: str, problems: list[Problem]) -> Design | None:
     arm = None
     n = None
@@ -252,17 +239,6 @@ def _build(data: dict, source: str, problems: list[Problem]) -> Design | None:
                                                                f"got {t_final:g}"))
         if "torque_limit" in m:
             limit = _per_link("maneuver.torque_limit", m["torque_limit"], n, problems)
-            if limit and arm.gravity > 0 and maneuver is not None:
-                for which in ("start", "goal"):
-                    try:
-                        with np.errstate(all="ignore"):  # extreme arms: refused by the validation's scale checks
-                            hold = np.abs(_rigid_holding_torque(arm, getattr(maneuver, which)))
-                    except OverflowError:  # Python floats (inertia ~ l^2) past 1e308: the scale checks say so
-                        continue
-                    if np.all(np.isfinite(hold)) and np.any(hold > np.array(limit)):
-                        problems.append(Problem("maneuver.torque_limit", f"infeasible: holding the arm at the {which} "
-                                                f"needs about {np.round(hold, 3).tolist()} N m against gravity, more "
-                                                f"than the limit {list(limit)}"))
     cfg = models.get("configuration")
     if cfg is not None and len(cfg) != n:
         problems.append(Problem("models.configuration", f"expected {n} joint angles [rad], got {len(cfg)}"))

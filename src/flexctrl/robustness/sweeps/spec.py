@@ -25,57 +25,19 @@ from ...params import Arm
 __all__ = ["SweepSpec", "ShaperSpec", "picklable_controller", "describe", "identity_hash", "plants_description"]
 
 
-@dataclass(frozen=True)
-class _LinearInit:
-    """Picklable stand-in for a linear ``xc0`` map: xc0(dy, dr) = Py dy + Pr dr."""
-
-    Py: np.ndarray
-    Pr: np.ndarray
-
-    def __call__(self, yd, rd):
-        return self.Py @ np.asarray(yd, float) + self.Pr @ np.asarray(rd, float)
-
-
-def _probe_linear_map(c: LinearController) -> _LinearInit:
-    """The linear map a callable ``xc0`` computes, probed with basis vectors (ParameterError if not linear)."""
-    ny, n = len(c.sensors), c.n_joints
-    f = c.xc0
-    f0 = np.asarray(f(np.zeros(ny), np.zeros(n)), float)
-    Py = np.column_stack([np.asarray(f(e, np.zeros(n)), float) - f0 for e in np.eye(ny)]) if ny else \
-        np.zeros((f0.size, 0))
-    Pr = np.column_stack([np.asarray(f(np.zeros(ny), e), float) - f0 for e in np.eye(n)])
-    rng = np.random.default_rng(0)
-    a, b = rng.standard_normal(ny), rng.standard_normal(n)
-    lin = _LinearInit(Py, Pr)
-    ref = np.asarray(f(a, b), float)
-    tol = 1e-12 * (1 + np.max(np.abs(ref)))
-    if np.max(np.abs(f0)) > 0 or not np.allclose(lin(a, b), ref, rtol=1e-12, atol=tol):
-        raise ParameterError(
-            f"the controller's xc0 (initial-state map) cannot be pickled and is not linear; sweeps ship "
-            f"controllers to worker processes: pass a picklable (module-level) xc0 for {c.name!r}"
-        ) from None
-    return lin
-
-
 def picklable_controller(controller: LinearController) -> LinearController:
-    """The controller, with a closure ``xc0`` (LQG) replaced by the linear map it computes.
+    """``controller``, checked to pickle (sweeps ship it to worker processes).
 
-    ``xc0`` may be None, an array (the map as a matrix of shape (n_c, n_y + n_joints)), or any
-    picklable callable: those ship as they are. Only an unpicklable callable is probed.
+    Its initial-state map ``xc0`` is data (None or a matrix, :class:`LinearController`), so a linear
+    controller pickles as it is; anything that does not is refused with the reason.
     """
-    c = controller
-    if callable(c.xc0) and not isinstance(c.xc0, _LinearInit):
-        try:
-            pickle.dumps(c.xc0)
-        except Exception:  # noqa: BLE001 - closures do not pickle; probe the map instead
-            c = dataclasses.replace(c, xc0=_probe_linear_map(c))
     try:
-        pickle.dumps(c)
+        pickle.dumps(controller)
     except Exception as exc:  # noqa: BLE001
         raise ParameterError(
-            f"the controller {c.name!r} cannot be pickled ({exc}); sweeps ship it to worker processes"
+            f"the controller {controller.name!r} cannot be pickled ({exc}); sweeps ship it to worker processes"
         ) from None
-    return c
+    return controller
 
 
 @dataclass(frozen=True)
