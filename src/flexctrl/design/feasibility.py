@@ -138,6 +138,42 @@ def _robustness(design, out: list) -> None:
                                                 f"spread <= {hi - 1:g}"))
 
 
+def _study_scales(design, out: list) -> None:
+    """[robust] factors and [uncertainty] boxes (scaled to k_max for the margin) within the supported factors."""
+    lo, hi = 1 / STIFFNESS_FACTOR_LIMIT, STIFFNESS_FACTOR_LIMIT
+    rs, us = design.robust, design.uncertainty
+    if rs is not None and not (lo <= rs.range[0] and rs.range[1] <= hi):
+        out.append(Problem("robust.range", f"stiffness factors {list(rs.range)} of the nominal; supported factors are "
+                                           f"{lo:g}..{hi:g}"))
+    if us is None:
+        return
+    from ..robustness.uncertainty import parameter_value
+
+    k = us.k_max if us.margin else 1.0
+    last = design.arm.links[-1]
+    scale_of = {"payload_mass": last.linear_density * last.length,
+                "payload_inertia": last.linear_density * last.length ** 3 / 3, "payload_offset": last.length}
+    for name, (a, b) in us.ranges.items():
+        p0 = parameter_value(design.arm, name)
+        top = p0 + k * (b - p0)
+        bottom = p0 - k * (p0 - a)
+        ref = scale_of.get(name, p0)
+        kind = name.rstrip("0123456789")
+        if kind == "damping_ratio":
+            continue  # the box keeps damping ratios in [0, 1)
+        if not (abs(top) <= hi * ref and abs(bottom) <= hi * ref):
+            what = "the box of scale uncertainty.k_max = " + f"{k:g}" if us.margin else "the range"
+            out.append(Problem(f"uncertainty.parameters.{name}", f"{what} reaches [{bottom:.3g}, {top:.3g}], beyond "
+                                                                  f"{hi:g} x {ref:.4g} (the nominal, or the last "
+                                                                  "link's own scale for the payload)"))
+    for name, d in us.distributions.items():
+        if d["kind"] == "lognormal" and d["log_std"] > math.log(hi) / _LOGNORMAL_SIGMAS:
+            out.append(Problem(f"uncertainty.distributions.{name}.log_std",
+                               f"{d['log_std']:g} draws factors beyond {lo:g}..{hi:g} of the median (at "
+                               f"{_LOGNORMAL_SIGMAS:g} sigma); expected log_std <= "
+                               f"{math.log(hi) / _LOGNORMAL_SIGMAS:.3g}"))
+
+
 def check_scales(design) -> list[Problem]:
     """Arithmetic checks of a loaded design (see module docstring); no model is built."""
     out: list[Problem] = []
@@ -158,6 +194,7 @@ def check_scales(design) -> list[Problem]:
         _groups(design, out)
     if design.robustness is not None:
         _robustness(design, out)
+    _study_scales(design, out)
     if design.maneuver is not None:
         for i, spec in enumerate(design.controllers):
             if design.t_final / spec.dt < SAMPLES_PER_RUN_MIN:
@@ -212,6 +249,21 @@ def _one_line(exc: Exception) -> str:
     return f"{type(exc).__name__}: {' '.join(str(exc).split())}" if not str(exc).strip() == "" else type(exc).__name__
 
 
+def _robust_feasibility(design) -> list[Problem]:
+    """The [robust] structure built from its entry, and its first start (the entry's values) designed."""
+    from .builders import robust_structure
+
+    rs = design.robust
+    spec = next(c for c in design.controllers if c.name == rs.controller)
+    try:
+        structure = robust_structure(rs, spec, design)
+        structure.build(structure.initial)
+    except Exception as exc:  # noqa: BLE001 - any failure here is the design's
+        return [Problem("robust.controller", f"the tuning structure of {spec.name!r} cannot be built "
+                                             f"({_one_line(exc)}); check the entry and robust.span")]
+    return []
+
+
 def check_feasibility(design) -> list[Problem]:
     """Build what a run designs first (models, controllers, shapers) and report what fails.
 
@@ -242,6 +294,8 @@ def check_feasibility(design) -> list[Problem]:
         dm = models.get("models.design_modes")
         if dm is None:
             return out
+        if design.robust is not None:
+            out += _robust_feasibility(design)
         for i, spec in enumerate(design.controllers):
             p = f"controllers[{i}]"
             o = spec.options

@@ -13,7 +13,15 @@ numbers alone (no model is built), what a run will cost:
 * samples per closed-loop run, t_final / dt, and the total RK4 substeps;
 * memory of the time series the report keeps (every run's t, x, y, u, u_command, r in float64)
   and of its CSV text;
-* robustness samples (times the samples of a run when ``robustness.simulate`` is on).
+* robustness samples (times the samples of a run when ``robustness.simulate`` is on);
+* ``[robust]``: eigen-analyses of the tuning, candidates x grid points, with candidates = n_starts x
+  max_evaluations and per candidate and tuned joint n_grid + 1 grid plants plus
+  :data:`REFINE_EVALUATIONS` of the refinement at the worst point; with ``max_settling_time`` every
+  candidate also simulates the manoeuvre (candidates x samples of a run);
+* ``[uncertainty]``: truth-plant evaluations per linear loop, the Monte Carlo samples plus the
+  worst-case search (search_samples + 1 + the box's 2^n vertices for n <= 6 parameters + starts x
+  max_evaluations) and, with ``margin``, that search once per bisection step (at most
+  :func:`margin_steps`), times the loops (every pd, lqg, lqi and mpc entry, and the robust one).
 
 :func:`check_limits` compares the estimate with :data:`DEFAULT_LIMITS`, or :data:`LARGE_LIMITS`
 when the user raises them on purpose (``flexctrl run --allow-large``), and returns one
@@ -32,7 +40,7 @@ from ..errors import FlexctrlError
 from .schema import Problem
 
 __all__ = ["Limits", "DEFAULT_LIMITS", "LARGE_LIMITS", "ControllerWork", "WorkEstimate", "estimate_work",
-           "check_limits", "SUBSTEP_FACTOR"]
+           "check_limits", "SUBSTEP_FACTOR", "REFINE_EVALUATIONS", "margin_steps"]
 
 #: RK4 substep rule of the nonlinear truth plant: h <= SUBSTEP_FACTOR / omega_max [rad]
 SUBSTEP_FACTOR = 0.25
@@ -69,7 +77,15 @@ class Limits:
     seed_figure_samples : int
         ``seed_figures.samples``.
     workers : int
-        ``robustness.workers``.
+        ``robustness.workers``, ``robust.workers``, ``uncertainty.workers``.
+    robust_evaluations : float
+        Eigen-analyses of the ``[robust]`` tuning (candidates x grid points).
+    robust_time_steps : float
+        With ``robust.max_settling_time``: candidates x samples of a run.
+    uncertainty_evaluations : float
+        Truth-plant evaluations of the ``[uncertainty]`` analyses, all loops.
+    uncertainty_time_steps : float
+        With ``uncertainty.simulate``: Monte Carlo samples x samples of a run, all loops.
     """
 
     states: int
@@ -83,17 +99,24 @@ class Limits:
     horizon: int
     seed_figure_samples: int
     workers: int
+    robust_evaluations: float
+    robust_time_steps: float
+    uncertainty_evaluations: float
+    uncertainty_time_steps: float
 
 
 #: The limits of a plain ``flexctrl run`` / ``check``: about ten minutes of work on one core.
 DEFAULT_LIMITS = Limits(states=400, nonlinear_states=64, substeps_per_sample=1_000, substeps=1e7, time_steps=1e6,
                         memory_bytes=2.0**31, robustness_samples=100_000, robustness_time_steps=1e8, horizon=500,
-                        seed_figure_samples=100_000, workers=64)
+                        seed_figure_samples=100_000, workers=64, robust_evaluations=2e6, robust_time_steps=1e8,
+                        uncertainty_evaluations=5e5, uncertainty_time_steps=1e8)
 
 #: The limits with ``--allow-large``: hours of work and tens of GiB, not more.
 LARGE_LIMITS = Limits(states=4_000, nonlinear_states=256, substeps_per_sample=100_000, substeps=1e9,
                       time_steps=1e8, memory_bytes=2.0**35, robustness_samples=10_000_000,
-                      robustness_time_steps=1e10, horizon=5_000, seed_figure_samples=10_000_000, workers=1024)
+                      robustness_time_steps=1e10, horizon=5_000, seed_figure_samples=10_000_000, workers=1024,
+                      robust_evaluations=2e8, robust_time_steps=1e10, uncertainty_evaluations=5e7,
+                      uncertainty_time_steps=1e10)
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -148,6 +171,10 @@ class WorkEstimate:
         Simulated samples of the robustness study (0 unless ``robustness.simulate``).
     memory_bytes : float
         All runs' time series plus the largest CSV [bytes].
+    robust_evaluations, robust_time_steps : float
+        Eigen-analyses and simulated samples of the ``[robust]`` tuning (0 without one).
+    uncertainty_evaluations, uncertainty_time_steps : float
+        Truth-plant evaluations and simulated samples of the ``[uncertainty]`` analyses (0 without).
     """
 
     design_states: int | None
@@ -158,6 +185,10 @@ class WorkEstimate:
     robustness_samples: int
     robustness_time_steps: float
     memory_bytes: float
+    robust_evaluations: float = 0.0
+    robust_time_steps: float = 0.0
+    uncertainty_evaluations: float = 0.0
+    uncertainty_time_steps: float = 0.0
 
     def as_dict(self) -> dict:
         """The estimate as plain data (JSON-ready, ``inf`` kept as a float)."""
@@ -179,6 +210,12 @@ class WorkEstimate:
         if self.robustness_samples:
             sim = f", {_num(self.robustness_time_steps)} simulated samples" if self.robustness_time_steps else ""
             out.append(f"robustness: {self.robustness_samples} samples{sim}")
+        if self.robust_evaluations:
+            sim = f", {_num(self.robust_time_steps)} simulated samples" if self.robust_time_steps else ""
+            out.append(f"robust: {_num(self.robust_evaluations)} eigen-analyses at most{sim}")
+        if self.uncertainty_evaluations:
+            sim = f", {_num(self.uncertainty_time_steps)} simulated samples" if self.uncertainty_time_steps else ""
+            out.append(f"uncertainty: {_num(self.uncertainty_evaluations)} truth-plant evaluations at most{sim}")
         if self.controllers:
             out.append(f"memory: about {_bytes(self.memory_bytes)}")
         return out
@@ -275,9 +312,46 @@ def estimate_work(design, *, limits: Limits = DEFAULT_LIMITS) -> tuple[WorkEstim
     r_steps = float(r_samples) * max((c.time_steps for c in runs), default=0.0) if rb is not None and rb.simulate \
         else 0.0
     memory = sum(c.memory_bytes for c in runs) + max((c.csv_bytes for c in runs), default=0.0)
+    run_steps = max((c.time_steps for c in runs), default=0.0)
     return WorkEstimate(design_states=ds, truth_states=ts, max_frequency=w_max, fastest_mode=where,
                         controllers=tuple(runs), robustness_samples=r_samples, robustness_time_steps=r_steps,
-                        memory_bytes=memory), problems
+                        memory_bytes=memory, **_study_work(design, run_steps)), problems
+
+
+#: evaluations of the bounded Brent refinement at a candidate's worst grid point (per tuned joint)
+REFINE_EVALUATIONS = 25
+
+
+def margin_steps(k_max: float, rtol: float) -> int:
+    """Bisection steps of a robust stability margin at most: 1 + ceil(log2(k_max / rtol)), capped at 60.
+
+    (Each step halves the bracket, which starts at [0, k_max] and ends below rtol x k*; the
+    bracket usually closes in two or three steps, since a destabilising set moves its upper end
+    to the boundary itself.)
+    """
+    return int(min(60, 1 + math.ceil(math.log2(max(k_max / rtol, 2.0)))))
+
+
+def _study_work(design, run_steps: float) -> dict:
+    """Evaluations and simulated samples of the [robust] and [uncertainty] sections (module docstring)."""
+    out = dict(robust_evaluations=0.0, robust_time_steps=0.0, uncertainty_evaluations=0.0,
+               uncertainty_time_steps=0.0)
+    rs, us = design.robust, design.uncertainty
+    if rs is not None:
+        candidates = float(rs.n_starts) * float(rs.max_evaluations)
+        out["robust_evaluations"] = candidates * len(rs.joints) * (rs.n_grid + 1 + REFINE_EVALUATIONS)
+        spec = next((c for c in design.controllers if c.name == rs.controller), None)
+        if rs.max_settling_time is not None and spec is not None and design.t_final:
+            out["robust_time_steps"] = candidates * design.t_final / spec.dt  # the tuned entry's samples per run
+    if us is not None:
+        loops = sum(1 for c in design.controllers if c.type in ("pd", "lqg", "lqi", "mpc")) + (rs is not None)
+        n = len(us.ranges)
+        search = float(us.search_samples) + 1 + (2 ** n if n <= 6 else 0) + float(us.starts) * float(us.max_evaluations)
+        steps = (1 if us.worst_case else 0) + (1 + margin_steps(us.k_max, us.margin_rtol) if us.margin else 0)
+        out["uncertainty_evaluations"] = loops * (float(us.samples) + steps * search)
+        if us.simulate:
+            out["uncertainty_time_steps"] = loops * float(us.samples) * run_steps
+    return out
 
 
 def _over(limit: float, large: float, allow_large: bool) -> str:
@@ -367,7 +441,39 @@ def check_limits(design, estimate: WorkEstimate, *, allow_large: bool = False) -
                                                      f"{over('robustness_time_steps')}"))
         if rb.executor != "serial" and rb.workers > lim.workers:
             out.append(Problem("robustness.workers", f"{rb.workers} workers; {over('workers')}"))
+    out += _study_limits(design, estimate, lim, over)
     if design.seed_figures and int(design.seed_figures.get("samples", 0)) > lim.seed_figure_samples:
         out.append(Problem("seed_figures.samples", f"{_num(design.seed_figures['samples'])} samples per curve; "
                                                    f"{over('seed_figure_samples')}"))
+    return out
+
+
+def _study_limits(design, estimate: WorkEstimate, lim: Limits, over) -> list[Problem]:
+    """The [robust] and [uncertainty] sections' work against the limits, naming the keys to lower."""
+    out: list[Problem] = []
+    rs, us = design.robust, design.uncertainty
+    if rs is not None:
+        if estimate.robust_evaluations > lim.robust_evaluations:
+            out.append(Problem("robust.max_evaluations, robust.n_starts, robust.n_grid",
+                               f"{rs.n_starts} starts x {rs.max_evaluations} candidates x {len(rs.joints)} joint(s) x "
+                               f"({rs.n_grid} + 1 grid points + {REFINE_EVALUATIONS} refinement steps) = "
+                               f"{_num(estimate.robust_evaluations)} eigen-analyses; {over('robust_evaluations')}"))
+        if estimate.robust_time_steps > lim.robust_time_steps:
+            out.append(Problem("robust.max_evaluations, robust.max_settling_time",
+                               f"every candidate simulates the manoeuvre for the settling-time constraint: "
+                               f"{_num(estimate.robust_time_steps)} simulated samples; {over('robust_time_steps')}"))
+        if rs.executor != "serial" and rs.workers > lim.workers:
+            out.append(Problem("robust.workers", f"{rs.workers} workers; {over('workers')}"))
+    if us is not None:
+        if estimate.uncertainty_evaluations > lim.uncertainty_evaluations:
+            out.append(Problem("uncertainty.samples, uncertainty.search_samples, uncertainty.max_evaluations",
+                               f"{_num(estimate.uncertainty_evaluations)} truth-plant evaluations (Monte Carlo, worst "
+                               f"case and margin of every linear loop); {over('uncertainty_evaluations')}"))
+        if estimate.uncertainty_time_steps > lim.uncertainty_time_steps:
+            out.append(Problem("uncertainty.samples", f"{us.samples} samples per loop x the manoeuvre's samples "
+                                                      f"(uncertainty.simulate = true) = "
+                                                      f"{_num(estimate.uncertainty_time_steps)}; "
+                                                      f"{over('uncertainty_time_steps')}"))
+        if us.executor != "serial" and us.workers > lim.workers:
+            out.append(Problem("uncertainty.workers", f"{us.workers} workers; {over('workers')}"))
     return out

@@ -23,8 +23,9 @@ from ..models.lumping import LumpingPolicy
 from ..params import Arm, Link, Payload
 from ..maneuver import Maneuver
 from .schema import SCHEMA, Problem, Section, Table, validate
+from .studies import RobustSpec, UncertaintySpec, robust_spec, uncertainty_spec
 
-__all__ = ["Design", "ControllerSpec", "RobustnessSpec", "DesignError", "load_design", "apply_overrides",
+__all__ = ["Design", "ControllerSpec", "RobustnessSpec", "RobustSpec", "UncertaintySpec", "DesignError", "load_design", "apply_overrides",
            "resolved"]
 
 
@@ -91,6 +92,8 @@ class Design:
     seed_figures: dict | None
     source: str
     data: dict = field(repr=False)
+    robust: RobustSpec | None = None
+    uncertainty: UncertaintySpec | None = None
 
 
 def _parse_value(text: str):
@@ -219,13 +222,14 @@ def _build(data: dict, source: str, problems: list[Problem]) -> Design | None:
         if len(links) == len(data["arm"]["links"]):
             arm = Arm(links=links, payload=payload, gravity=data["arm"].get("gravity", 0.0))
             n = arm.n_links
-    needs_arm = [k for k in ("models", "controllers", "maneuver", "robustness") if k in data]
+    needs_arm = [k for k in ("models", "controllers", "maneuver", "robustness", "robust", "uncertainty") if k in data]
     if needs_arm and "arm" not in data:
         problems.append(Problem("arm", f"missing required section (needed by {', '.join(needs_arm)})"))
     if "controllers" in data and "maneuver" not in data:
         problems.append(Problem("maneuver", "missing required section (the controllers need a manoeuvre)"))
-    if "robustness" in data and "controllers" not in data:
-        problems.append(Problem("controllers", "missing required section (the robustness study needs controllers)"))
+    for key, what in (("robustness", "the robustness study"), ("robust", "[robust]"), ("uncertainty", "[uncertainty]")):
+        if key in data and "controllers" not in data:
+            problems.append(Problem("controllers", f"missing required section ({what} needs controllers)"))
     if arm is None or n is None:
         return None if needs_arm else Design(
             name=data["name"], arm=None, design_modes=None, truth_modes=None, configuration=None, lumping=None,
@@ -322,11 +326,16 @@ def _build(data: dict, source: str, problems: list[Problem]) -> Design | None:
                              distribution=r["distribution"], spread=r["spread"], seed=r["seed"],
                              executor=r["executor"], workers=r["workers"], simulate=r["simulate"],
                              interval=r["interval"])
+    robust = robust_spec(data["robust"], arm, ctrls, problems) if "robust" in data else None
+    if robust is not None and robust.max_settling_time is not None and maneuver is None:
+        problems.append(Problem("robust.max_settling_time", "needs the design's [maneuver]"))
+    unc = uncertainty_spec(data["uncertainty"], arm, problems) if "uncertainty" in data else None
     return Design(name=data["name"], arm=arm, design_modes=dm, truth_modes=tm, configuration=configuration,
                   lumping=LumpingPolicy(include_first_moment=models["include_first_moment"],
                                         configuration=configuration),
                   truth=models["truth"], controllers=tuple(ctrls), maneuver=maneuver, t_final=t_final,
-                  torque_limit=limit, robustness=rob, seed_figures=data.get("seed_figures"), source=source, data=data)
+                  torque_limit=limit, robustness=rob, seed_figures=data.get("seed_figures"), source=source, data=data,
+                  robust=robust, uncertainty=unc)
 
 
 def _read_text(path, source: str) -> str:

@@ -23,7 +23,8 @@ SCHEMA_VERSION = 1
 @dataclass(frozen=True)
 class Field:
     """A leaf key: ``kind`` in {"float", "int", "bool", "str", "strs", "floats", "float_or_floats",
-    "int_or_ints", "str_or_ints", "table"}; bounds apply to every number; ``choices`` to strings."""
+    "int_or_ints", "str_or_ints", "table", "ranges" ({name = [low, high]}), "tables" ({name = {...}})};
+    bounds apply to every number; ``choices`` to strings."""
 
     kind: str
     doc: str
@@ -160,6 +161,61 @@ SCHEMA = Section("A flexctrl design.", {
         "simulate": Field("bool", "also simulate the manoeuvre at every sample (slower)", default=False),
         "interval": Field("bool", "compute each linear controller's exact stability interval", default=True),
     }),
+    "robust": Section("Robust tuning (flexctrl.robustness.tuning.robust_tune) of one controller's free parameters for "
+                      "the best worst case over a joint-stiffness range; the tuned controller joins the comparison as "
+                      "\"<controller> (robust)\".", {
+        "controller": Field("str", "name of the [[controllers]] entry to tune (type pd, lqi or lqg; its gains or "
+                            "weights are the first start, its dt, sensors and other keys are kept; a shaper is not "
+                            "part of the feedback law and is left out). Structures: pd -> kp, kd per joint; lqi -> the "
+                            "Q weights and integral weights; lqg -> the Q weights and the Kalman noise levels",
+                            required=True),
+        "joints": Field("int_or_ints", "joints (1-based) whose stiffness is uncertain", default=[1], minimum=1),
+        "range": Field("floats", "stiffness factors [low, high] of each tuned joint's nominal (must contain 1)",
+                       default=[0.25, 4.0]),
+        "objective": Field("str", "the worst case maximised: least damping ratio or least decay rate (continuous "
+                           "equivalent, s = ln z / dt)", default="damping", choices=("damping", "decay")),
+        "min_disk_margin": Field("float", "constraint: least disk margin of the actuator loops at the nominal",
+                                 "-", minimum=0.0, exclusive_minimum=True, maximum=2.0, exclusive_maximum=True),
+        "max_settling_time": Field("float", "constraint: largest joint settling time of the design's [maneuver] on "
+                                   "the linear nominal truth plant (simulated for maneuver.t_final)", "s", **_POS),
+        "n_starts": Field("int", "local searches: the named controller plus n_starts - 1 seeded Latin-hypercube "
+                          "starts", default=4, minimum=1),
+        "max_evaluations": Field("int", "candidate evaluations per start", default=300, minimum=10),
+        "n_grid": Field("int", "log-spaced stiffness grid points per joint range (refined at the worst point)",
+                        default=17, minimum=3),
+        "span": Field("float", "bounds of every parameter: initial / span .. initial x span (absent: 10 for pd, "
+                      "100 for lqi and lqg)", "-", minimum=1.0, exclusive_minimum=True),
+        "seed": Field("int", "seed of the Latin-hypercube starts", default=0, minimum=0),
+        "executor": Field("str", "where the starts run", default="serial", choices=("serial", "process", "dask")),
+        "workers": Field("int", "process/dask workers", default=2, minimum=1),
+    }),
+    "uncertainty": Section("Uncertainty in several arm parameters: Monte Carlo, worst case and robust stability "
+                           "margin of every linear loop (the nominal designs and the robust one).", {
+        "parameters": Field("ranges", "{name = [low, high]} in SI units; names joint_stiffness<j> [N m/rad], "
+                            "flexural_rigidity<j> [N m^2], linear_density<j> [kg/m], hub_inertia<j> [kg m^2], "
+                            "damping_ratio<j> [-] (j: 1-based link), payload_mass [kg], payload_inertia [kg m^2], "
+                            "payload_offset [m, signed]; each range must contain the nominal value",
+                            required=True),
+        "distributions": Field("tables", "Monte Carlo draws per parameter: {name = {kind = \"lognormal\", log_std = "
+                               "0.3}} (median: the nominal) or {kind = \"uniform\"} (on its range, the default of a "
+                               "parameter not listed)"),
+        "samples": Field("int", "Monte Carlo samples per loop", default=200, minimum=1),
+        "seed": Field("int", "random seed of the Monte Carlo and of the worst-case searches", default=0, minimum=0),
+        "worst_case": Field("bool", "search the worst case in the stated box", default=True),
+        "margin": Field("bool", "compute the robust stability margin k (bisection on the box scale)", default=True),
+        "k_max": Field("float", "largest box scale the margin searches", "-", default=4.0, **_POS),
+        "margin_rtol": Field("float", "relative width of the margin's final bracket", "-", default=1e-6,
+                             minimum=0.0, exclusive_minimum=True, maximum=0.1),
+        "starts": Field("int", "local optimisations of each worst-case search (from its worst samples)", default=3,
+                        minimum=0),
+        "search_samples": Field("int", "uniform draws of each worst-case search (plus the box's vertices and the "
+                                "nominal)", default=64, minimum=0),
+        "max_evaluations": Field("int", "evaluations per local optimisation", default=200, minimum=1),
+        "executor": Field("str", "where the Monte Carlo samples run", default="serial",
+                          choices=("serial", "process", "dask")),
+        "workers": Field("int", "process/dask workers", default=2, minimum=1),
+        "simulate": Field("bool", "also simulate the manoeuvre at every Monte Carlo sample (slower)", default=False),
+    }),
     "seed_figures": Section("The seed paper's dimensionless study (Figures 2-11).", {
         "figures": Field("int_or_ints", "figure numbers (2..11)", default=[2, 3, 4, 5, 6, 7, 8, 9, 10, 11],
                          minimum=2, maximum=11),
@@ -247,6 +303,26 @@ def _check_field(path, v, f: Field, out: list):
         else:
             for name, w in v.items():
                 _check_number(f"{path}.{name}", w, Field("float", "", minimum=0.0), False, out)
+    elif k == "ranges":
+        if not isinstance(v, dict) or not v:
+            out.append(Problem(path, f"expected a non-empty table {{name = [low, high], ...}}, got {_show(v)}"))
+            return
+        for name, w in v.items():
+            if not (isinstance(w, list) and len(w) == 2):
+                out.append(Problem(f"{path}.{name}", f"expected [low, high], got {_show(w)}"))
+                continue
+            bad = len(out)
+            for i, x in enumerate(w):
+                _check_number(f"{path}.{name}[{i}]", x, Field("float", ""), False, out)
+            if len(out) == bad and not w[0] < w[1]:
+                out.append(Problem(f"{path}.{name}", f"expected low < high, got {_show(w)}"))
+    elif k == "tables":
+        if not isinstance(v, dict):
+            out.append(Problem(path, f"expected a table {{name = {{...}}, ...}}, got {_show(v)}"))
+            return
+        for name, w in v.items():
+            if not isinstance(w, dict):
+                out.append(Problem(f"{path}.{name}", f"expected a table {{kind = ...}}, got {_show(w)}"))
     elif k in ("floats", "float_or_floats", "int_or_ints"):
         scalar_ok = k != "floats"
         integer = k == "int_or_ints"
