@@ -193,6 +193,8 @@ def _describe(design) -> str:
         parts.append(f"{design.arm.n_links}-link arm")
     parts += [f"{len(design.controllers)} controller(s)"] if design.controllers else []
     parts += ["robustness study"] if design.robustness else []
+    parts += [f"robust tuning of {design.robust.controller!r}"] if design.robust else []
+    parts += [f"uncertainty in {len(design.uncertainty.ranges)} parameter(s)"] if design.uncertainty else []
     parts += ["seed figures"] if design.seed_figures else []
     return ", ".join(parts) or "empty"
 

@@ -12,14 +12,15 @@
   to (:func:`design_identity`, a SHA-256 of its resolved data) and the files that run wrote. A run
   of another design into it, or into a folder holding flexctrl results of an unknown design, is
   refused unless ``force=True`` (``--force``), which first deletes the files of the other run (those
-  its marker lists, and every ``robustness_*.jsonl``/``.csv``) so nothing is mixed.
+  its marker lists, and every ``robustness_*.jsonl``/``.csv`` and ``uncertainty_*.jsonl``/``.csv``) so nothing
+  is mixed.
 * **Nothing written by a refused run**: when the run inside the folder raises a
   :class:`~flexctrl.errors.ParameterError` (exit 2), every file it created is removed again (and the
   folder itself, if it created it). A runtime failure or an interrupt keeps what was written, which
   is what lets a robustness study resume.
 
-The identity leaves out ``robustness.executor`` and ``robustness.workers``: where the samples run
-does not change them, so a study can resume on another executor.
+The identity leaves out the ``executor`` and ``workers`` of ``[robustness]``, ``[robust]`` and
+``[uncertainty]``: where the samples run does not change them, so a study can resume on another executor.
 """
 
 from __future__ import annotations
@@ -37,10 +38,11 @@ __all__ = ["OutputFolder", "design_identity", "check_writable", "check_output_fo
 MARKER_NAME = ".flexctrl-run.json"
 LOCK_NAME = ".flexctrl.lock"
 #: files a run writes, to recognise results of a run without a marker (older flexctrl)
-_RESULT_GLOBS = ("report.md", "summary.json", "design.resolved.json", "robustness_*.jsonl")
+_RESULT_GLOBS = ("report.md", "summary.json", "design.resolved.json", "robustness_*.jsonl", "uncertainty_*.jsonl")
 #: files removed with --force besides those the other run's marker lists (the resumable ones)
-_FORCE_GLOBS = ("robustness_*.jsonl", "robustness_*.csv")
-_NOT_IDENTITY = {"robustness": ("executor", "workers", "progress")}
+_FORCE_GLOBS = ("robustness_*.jsonl", "robustness_*.csv", "uncertainty_*.jsonl", "uncertainty_*.csv")
+_NOT_IDENTITY = {"robustness": ("executor", "workers", "progress"), "robust": ("executor", "workers"),
+                 "uncertainty": ("executor", "workers")}
 
 
 def design_identity(design) -> str:

@@ -47,6 +47,10 @@ class Report:
     runs : tuple of ControllerRun
     loops : tuple of LoopEntry
     robustness : RobustnessReport or None
+    robust : RobustReport or None
+        The ``[robust]`` tuning (its controller is also among ``runs`` and ``loops``).
+    uncertainty : UncertaintyReport or None
+        The ``[uncertainty]`` analyses of every undelayed linear loop.
     findings : Findings or None
     run_seconds : float
         Time the computation took [s].
@@ -61,6 +65,8 @@ class Report:
     runs: tuple = ()
     loops: tuple = ()
     robustness: object = None
+    robust: object = None
+    uncertainty: object = None
     findings: fd.Findings | None = None
     run_seconds: float = 0.0
 
@@ -129,6 +135,63 @@ def loop_figures(loops, robustness) -> tuple:
     return tuple(out)
 
 
+def _iv_ends(iv):
+    return fd.UNSTABLE if iv is None else (iv.lower, iv.upper)
+
+
+def robust_figures(rep) -> fd.RobustFigures:
+    """The :class:`~.findings.RobustFigures` of a :class:`~.robust.RobustReport`."""
+    t = rep.tuning
+    search = tuple(tuple(c.interval.search_range) if c.interval is not None else (
+        tuple(iv.search_range) if iv is not None else (math.nan, math.nan))
+        for c, iv in zip(t.certificate, t.nominal_intervals))
+    return fd.RobustFigures(name=rep.tuned_spec.name, nominal_name=rep.entry.name, objective=t.objective,
+                            joints=tuple(c.joint + 1 for c in t.certificate),
+                            requested=tuple(tuple(c.requested) for c in t.certificate),
+                            tuned=tuple(_iv_ends(c.interval) for c in t.certificate),
+                            nominal=tuple(_iv_ends(iv) for iv in t.nominal_intervals), search_ranges=search,
+                            certified=t.certified, feasible=t.tuned.feasible, worst_case=t.tuned.worst_case,
+                            nominal_worst_case=t.nominal.worst_case)
+
+
+def margin_figures(unc) -> tuple:
+    """The :class:`~.findings.MarginFigures` of the loops whose margin was asked for."""
+    if unc is None or not unc.spec.margin:
+        return ()
+    return tuple(fd.MarginFigures(name=lu.label, margin=None, status=lu.status) if lu.margin is None else
+                 fd.MarginFigures(name=lu.label, margin=lu.margin.margin, margin_upper=lu.margin.margin_upper,
+                                  covers=lu.margin.covers_stated_ranges) for lu in unc.loops)
+
+
+def _controllers(design, dm, tl, out: Path, say) -> dict:
+    """Runs (with the robust controller's), loop analyses, robustness and uncertainty studies, findings."""
+    from .robust import robust_design, robust_run
+    from .uncertainty import uncertainty_study
+
+    truth = arm_dynamics(design.arm, n_modes=design.truth_modes, lumping=design.lumping) \
+        if design.truth == "nonlinear" else tl
+    runs = run_controllers(design, dm, truth, say=say)
+    robust = None
+    if design.robust is not None:
+        robust = robust_design(design, say=say)
+        say(f"controller {robust.tuned_spec.name} ...")
+        runs = runs + (robust_run(design, truth, robust),)
+    say("loop analysis ...")
+    loops = analyse_loops(runs, tl)
+    rob = None
+    if design.robustness is not None:
+        say("robustness ...")
+        rob = robustness_study(design, runs, loops, Path(out), say=say)
+    unc = None
+    if design.uncertainty is not None:
+        say("uncertainty ...")
+        unc = uncertainty_study(design, loops, Path(out), say=say)
+    f = fd.findings(run_figures(runs), loop_figures(loops, rob), modes=rob.modes if rob else None,
+                    doubled_modes=rob.doubled if (rob and rob.intervals) else None,
+                    robust=robust_figures(robust) if robust is not None else None, margins=margin_figures(unc))
+    return dict(runs=runs, loops=loops, robustness=rob, robust=robust, uncertainty=unc, findings=f)
+
+
 def compute_report(design, out: Path, *, say=lambda *a: None, source_label: str | None = None) -> Report:
     """Compute every part of ``design``'s report (``out``: where the resumable study rows go)."""
     t0 = time.perf_counter()
@@ -145,20 +208,7 @@ def compute_report(design, out: Path, *, say=lambda *a: None, source_label: str 
         tl = coupled_model(design.arm, design.configuration, n_modes=design.truth_modes, lumping=design.lumping)
         parts.update(design_model=dm, truth_linear=tl)
         if design.controllers:
-            truth = arm_dynamics(design.arm, n_modes=design.truth_modes, lumping=design.lumping) \
-                if design.truth == "nonlinear" else tl
-            runs = run_controllers(design, dm, truth, say=say)
-            say("loop analysis ...")
-            loops = analyse_loops(runs, tl)
-            rob = None
-            if design.robustness is not None:
-                say("robustness ...")
-                rob = robustness_study(design, runs, loops, Path(out), say=say)
-            parts.update(runs=runs, loops=loops, robustness=rob)
-            f_loops = loop_figures(loops, rob)
-            parts["findings"] = fd.findings(run_figures(runs), f_loops,
-                                            modes=rob.modes if rob else None,
-                                            doubled_modes=rob.doubled if (rob and rob.intervals) else None)
+            parts.update(_controllers(design, dm, tl, out, say))
     return Report(run_seconds=time.perf_counter() - t0, **parts)
 
 

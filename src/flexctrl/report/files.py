@@ -82,6 +82,12 @@ def _robustness_files(r) -> dict:
     return files
 
 
+def _robust_files(r) -> dict:
+    from .robust import plot_tuning_history
+
+    return {} if r.robust is None else {names.ROBUST_HISTORY: png_bytes(plot_tuning_history(r.robust))}
+
+
 def report_files(r) -> dict:
     """Every file of the report except the robustness rows: ``{file name: bytes}``."""
     files: dict[str, bytes] = {}
@@ -90,6 +96,7 @@ def report_files(r) -> dict:
         files.update(_run_files(r))
         files.update(_loop_files(r))
         files.update(_robustness_files(r))
+        files.update(_robust_files(r))
     files["design.resolved.json"] = json.dumps(jsonable(r.design.data), indent=2).encode()
     files["summary.json"] = json.dumps(summary(r), indent=2).encode()
     files["report.md"] = render(r).encode()

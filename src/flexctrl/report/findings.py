@@ -22,6 +22,12 @@ a stability-interval end within :data:`INTERVAL_END_FRACTION` of the nominal sti
 (lower >= (1 - f) sigma_0 or upper <= (1 + f) sigma_0), a loop unstable at the nominal, a diverged
 or unsettled run.
 
+Robust design and uncertainty (with ``[robust]`` / ``[uncertainty]`` sections): the tuned
+controller's certified stability interval on each tuned joint against the nominal design's and the
+requested range (:class:`RobustFigures`), and each loop's robust stability margin k*
+(:class:`MarginFigures`); a margin k* < 1 (not robustly stable over the stated ranges), or a loop
+without a margin, is a warning.
+
 Convergence: an interval end that moves by more than :data:`CONVERGENCE_TOLERANCE` (relative)
 between the truth mode count and about twice it, or is found at one count and not the other,
 holds only at the truth model's mode count; so does a best-interval finding whose winner changes.
@@ -32,7 +38,8 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-__all__ = ["RunFigures", "LoopFigures", "Best", "Findings", "findings", "DISK_MARGIN_MIN", "GAIN_MARGIN_MIN_DB",
+__all__ = ["RunFigures", "LoopFigures", "RobustFigures", "MarginFigures", "Best", "Findings", "findings",
+           "robust_notes", "margin_findings", "DISK_MARGIN_MIN", "GAIN_MARGIN_MIN_DB",
            "PHASE_MARGIN_MIN_DEG", "INTERVAL_END_FRACTION", "CONVERGENCE_TOLERANCE", "TRADE_OFF_TOLERANCE"]
 
 #: disk margin alpha below which a loop is fragile [-]
@@ -100,12 +107,49 @@ class Best:
 
 
 @dataclass(frozen=True, kw_only=True)
+class RobustFigures:
+    """The ``[robust]`` tuning's certificate as plain numbers.
+
+    ``joints`` 1-based; per joint: ``requested`` (lo, hi), ``tuned`` and ``nominal`` intervals
+    (lo, hi) [N m/rad] (an end None: none inside ``search_ranges``; the string "unstable" when the
+    loop is unstable at the nominal). ``worst_case`` and ``nominal_worst_case``: the objective's
+    worst case over the ranges (least damping ratio [-] or decay rate [1/s]).
+    """
+
+    name: str
+    nominal_name: str
+    objective: str
+    joints: tuple
+    requested: tuple
+    tuned: tuple
+    nominal: tuple
+    search_ranges: tuple
+    certified: bool
+    feasible: bool
+    worst_case: float
+    nominal_worst_case: float
+
+
+@dataclass(frozen=True, kw_only=True)
+class MarginFigures:
+    """One loop's robust stability margin k* [-] (None with ``status`` saying why there is none)."""
+
+    name: str
+    margin: float | None
+    margin_upper: float | None = None
+    covers: bool | None = None
+    status: str = "ok"
+
+
+@dataclass(frozen=True, kw_only=True)
 class Findings:
-    """What the report says first: ``best`` per criterion, ``warnings``, ``convergence``."""
+    """What the report says first: ``best`` per criterion, ``warnings``, ``convergence``, ``studies``
+    (the robust design's certificate and the robust stability margins, in sentences)."""
 
     best: tuple
     warnings: tuple
     convergence: tuple
+    studies: tuple = ()
 
 
 # criterion -> (label, unit, larger is better, format)
@@ -314,7 +358,59 @@ def convergence_notes(runs, loops, *, modes, doubled_modes) -> tuple:
     return tuple(out)
 
 
-def findings(runs, loops, *, modes=None, doubled_modes=None) -> Findings:
+def _iv_text(iv, search) -> str:
+    if iv == UNSTABLE:
+        return "unstable at the nominal"
+    lo, hi = iv
+    a = f"below {search[0]:.4g}" if lo is None else f"{lo:.4g}"
+    b = f"above {search[1]:.4g}" if hi is None else f"{hi:.4g}"
+    return f"[{a}, {b}] N m/rad"
+
+
+def _covers(iv, requested) -> bool:
+    if iv == UNSTABLE:
+        return False
+    lo, hi = iv
+    return (lo is None or lo < requested[0]) and (hi is None or hi > requested[1])
+
+
+def robust_notes(rf: RobustFigures) -> tuple:
+    """Sentences: the tuned controller's certified range per joint against the nominal design's."""
+    unit = "" if rf.objective == "damping" else " 1/s"
+    what = "least damping ratio" if rf.objective == "damping" else "least decay rate"
+    out = []
+    for j, req, tu, no, sr in zip(rf.joints, rf.requested, rf.tuned, rf.nominal, rf.search_ranges):
+        req_t = f"[{req[0]:.4g}, {req[1]:.4g}] N m/rad"
+        verdict = (f"**certified** stable over the requested {req_t}" if _covers(tu, req) else
+                   f"**not certified** over the requested {req_t} (the widest range it achieves is shown)")
+        before = "covers it too" if _covers(no, req) else "does not cover it"
+        out.append(f"{rf.name} on joint {j}: stable on {_iv_text(tu, sr)}, {verdict}; the nominal design "
+                   f"{rf.nominal_name} is stable on {_iv_text(no, sr)} and {before}.")
+    out.append(f"{rf.name}: worst-case {what} over the range {rf.worst_case:.4g}{unit} (nominal design "
+               f"{rf.nominal_worst_case:.4g}{unit})" + ("" if rf.feasible else "; its constraints are **not met**")
+               + ".")
+    return tuple(out)
+
+
+def margin_findings(margins) -> tuple[tuple, tuple]:
+    """(notes, warnings) of the loops' robust stability margins: k* >= 1 a note, k* < 1 or none a warning."""
+    notes, warns = [], []
+    for m in margins:
+        if m.margin is None:
+            warns.append(f"{m.name}: no robust stability margin ({m.status}).")
+        elif m.covers:
+            bound = " (no loss of stability found up to k_max)" if m.margin_upper is None or \
+                math.isinf(m.margin_upper) else ""
+            notes.append(f"{m.name}: robust stability margin k* = {m.margin:.4g} >= 1{bound}: robustly stable over "
+                         "the stated parameter ranges.")
+        else:
+            warns.append(f"{m.name}: robust stability margin k* = {m.margin:.4g} < 1: **not robustly stable** over "
+                         "the stated parameter ranges (stable only in the box scaled by k*).")
+    return tuple(notes), tuple(warns)
+
+
+def findings(runs, loops, *, modes=None, doubled_modes=None, robust: RobustFigures | None = None,
+             margins=()) -> Findings:
     """All findings of a report.
 
     Parameters
@@ -325,7 +421,14 @@ def findings(runs, loops, *, modes=None, doubled_modes=None) -> Findings:
         One per analysed feedback loop (``RunFigures.loop`` names one of them).
     modes, doubled_modes : sequence of int, optional
         Truth modes per link and the larger count the intervals were repeated at.
+    robust : RobustFigures, optional
+        The ``[robust]`` tuning's certificate.
+    margins : sequence of MarginFigures
+        The loops' robust stability margins (``[uncertainty]``).
     """
     runs, loops = tuple(runs), tuple(loops)
     conv = convergence_notes(runs, loops, modes=modes, doubled_modes=doubled_modes) if doubled_modes else ()
-    return Findings(best=best_per_criterion(runs, loops), warnings=fragility_warnings(runs, loops), convergence=conv)
+    notes, warns = margin_findings(margins)
+    studies = (robust_notes(robust) if robust is not None else ()) + notes
+    return Findings(best=best_per_criterion(runs, loops), warnings=fragility_warnings(runs, loops) + warns,
+                    convergence=conv, studies=studies)

@@ -4,11 +4,12 @@ from __future__ import annotations
 
 from .encode import slug
 
-__all__ = ["COMPARISON", "ROBUSTNESS_COMPARISON", "seed", "response", "timeseries", "singular_values", "loop_gains",
+__all__ = ["COMPARISON", "ROBUSTNESS_COMPARISON", "ROBUST_HISTORY", "seed", "response", "timeseries", "singular_values", "loop_gains",
            "root_locus", "study", "has_comparison"]
 
 COMPARISON = "comparison.png"
 ROBUSTNESS_COMPARISON = "robustness_comparison.png"
+ROBUST_HISTORY = "robust_history.png"
 
 
 def seed(n: int) -> str:

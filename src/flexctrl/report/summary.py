@@ -10,7 +10,7 @@ from __future__ import annotations
 import math
 from dataclasses import asdict
 
-from .encode import jsonable
+from .encode import jsonable, slug
 from .loops import UnstableNominal
 
 __all__ = ["summary"]
@@ -96,6 +96,70 @@ def _robustness(r) -> dict:
                 excluded=[dict(controller=n, reason=why) for n, why in rb.excluded])
 
 
+def _figures(f) -> dict:
+    return dict(parameters=f.parameters, worst_case=f.worst_case,
+                worst_stiffness=[dict(joint=j + 1, stiffness=v) for j, v in f.worst_stiffness.items()],
+                nominal_value=f.nominal_value, min_disk_margin=f.min_disk_margin, settling_time=f.settling_time,
+                feasible=f.feasible)
+
+
+def _cert_interval(iv) -> dict:
+    if iv is None:
+        return dict(status="unstable", lower=None, upper=None)
+    d = dict(iv.as_dict(), status="ok")
+    d["joint"] = int(d["joint"]) + 1
+    return d
+
+
+def _robust(r) -> dict:
+    rep = r.robust
+    t, rs = rep.tuning, rep.spec
+    return dict(controller=rep.tuned_spec.name, entry=rep.entry.name, type=rep.entry.type, structure=rep.structure,
+                objective=t.objective, joints=[j + 1 for j in rs.joints], range_factors=list(rs.range),
+                constraints=dict(min_disk_margin=rs.min_disk_margin, max_settling_time=rs.max_settling_time),
+                n_starts=rs.n_starts, max_evaluations=rs.max_evaluations, n_grid=rs.n_grid, seed=rs.seed,
+                n_evaluations=t.n_evaluations, seconds=rep.seconds, initial=rep.initial,
+                bounds={k: list(v) for k, v in rep.bounds.items()}, parameters=t.parameters,
+                tuned=_figures(t.tuned), nominal=_figures(t.nominal), certified=t.certified,
+                certificate=[dict(joint=c.joint + 1, requested=list(c.requested), contains=c.contains,
+                                  interval=_cert_interval(c.interval), nominal_interval=_cert_interval(iv0))
+                             for c, iv0 in zip(t.certificate, t.nominal_intervals)],
+                history=[dict(start=h.start + 1, iteration=h.iteration, objective=h.objective, worst_case=h.worst_case,
+                              feasible=h.feasible) for h in t.history],
+                summary=t.summary())
+
+
+def _worst_case(w) -> dict | None:
+    if w is None:
+        return None
+    return dict(parameters=w.parameters, least_damping=w.least_damping, stable=w.stable,
+                spectral_radius=w.spectral_radius, scale=w.scale, lower=list(w.lower), upper=list(w.upper),
+                on_boundary=list(w.on_boundary), monte_carlo_least_damping=w.monte_carlo_least_damping,
+                n_samples=w.n_samples, n_starts=w.n_starts, n_evaluations=w.n_evaluations, n_failed=w.n_failed)
+
+
+def _margin(m) -> dict | None:
+    if m is None:
+        return None
+    return dict(margin=m.margin, margin_upper=m.margin_upper, parameters=m.parameters,
+                covers_stated_ranges=m.covers_stated_ranges, statement=m.statement, k_max=m.k_max, rtol=m.rtol,
+                worst_case=_worst_case(m.worst_case), n_evaluations=m.n_evaluations)
+
+
+def _uncertainty(r) -> dict:
+    u = r.uncertainty
+    s = u.spec
+    return dict(parameters=[dict(name=n, unit=u.units[n], nominal=u.nominal[n], low=s.ranges[n][0],
+                                 high=s.ranges[n][1], distribution=s.distributions.get(n, {"kind": "uniform"}))
+                            for n in u.names],
+                samples=s.samples, seed=s.seed,
+                loops=[dict(controller=lu.label, status=lu.status, results_file=f"uncertainty_{slug(lu.label)}.jsonl",
+                            n_computed=lu.monte_carlo.n_computed, n_resumed=lu.monte_carlo.n_resumed,
+                            monte_carlo=lu.monte_carlo.summary(), worst_case=_worst_case(lu.worst_case),
+                            margin=_margin(lu.margin)) for lu in u.loops],
+                excluded=[dict(controller=n, reason=why) for n, why in u.excluded])
+
+
 def summary(r) -> dict:
     """The JSON-ready summary of a report (module docstring)."""
     s: dict = {"name": r.design.name, "source": r.design.source, "source_label": r.source_label}
@@ -111,8 +175,12 @@ def summary(r) -> dict:
         s["margins"] = [_margins(lp) for lp in r.loops]
     if r.findings is not None:
         s["findings"] = dict(best=[asdict(b) for b in r.findings.best], warnings=list(r.findings.warnings),
-                             convergence=list(r.findings.convergence))
+                             convergence=list(r.findings.convergence), studies=list(r.findings.studies))
     if r.robustness is not None:
         s["robustness"] = _robustness(r)
+    if r.robust is not None:
+        s["robust"] = _robust(r)
+    if r.uncertainty is not None:
+        s["uncertainty"] = _uncertainty(r)
     s["run_seconds"] = r.run_seconds
     return jsonable(s)
