@@ -161,6 +161,7 @@ nav:
           - flexctrl.design.schema: api/flexctrl.design.schema.md
           - flexctrl.design.loader: api/flexctrl.design.loader.md
           - flexctrl.design.builders: api/flexctrl.design.builders.md
+          - flexctrl.design.studies: api/flexctrl.design.studies.md
           - flexctrl.design.limits: api/flexctrl.design.limits.md
           - flexctrl.design.feasibility: api/flexctrl.design.feasibility.md
           - flexctrl.design.validation: api/flexctrl.design.validation.md
@@ -170,8 +171,11 @@ nav:
           - flexctrl.report.runs: api/flexctrl.report.runs.md
           - flexctrl.report.shapers: api/flexctrl.report.shapers.md
           - flexctrl.report.loops: api/flexctrl.report.loops.md
+          - flexctrl.report.robust: api/flexctrl.report.robust.md
+          - flexctrl.report.uncertainty: api/flexctrl.report.uncertainty.md
           - flexctrl.report.findings: api/flexctrl.report.findings.md
           - flexctrl.report.markdown: api/flexctrl.report.markdown.md
+          - flexctrl.report.markdown_studies: api/flexctrl.report.markdown_studies.md
           - flexctrl.report.summary: api/flexctrl.report.summary.md
           - flexctrl.report.files: api/flexctrl.report.files.md
           - flexctrl.report.names: api/flexctrl.report.names.md

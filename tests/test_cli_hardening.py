@@ -61,6 +61,10 @@ ISSUE_CASES = [
     ("two_link", ["maneuver.goal=[1e308, 0.0]"], "maneuver.goal[0]"),
     ("single_link_rig", ["name.x.y=1"], "name.x.y"),
     ("single_link_rig", ["=1"], "--set: empty key path"),
+    ("robust_two_link", ["robust.max_evaluations=1000000000"], "robust.max_evaluations"),
+    ("robust_two_link", ["uncertainty.samples=1000000000"], "uncertainty.samples"),
+    ("robust_two_link", ["robust.controller='MPC'"], "robust.controller"),
+    ("robust_two_link", ["uncertainty.parameters={ payload_mass = [0.3, 0.5] }"], "uncertainty.parameters.payload_mass"),
 ]
 
 

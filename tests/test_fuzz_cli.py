@@ -59,6 +59,33 @@ _SYNTAX = [("bogus", "bogus=1"), ("arm.links[0].lenght", "arm.links[0].lenght=1.
            ("arm.links[5].length", "arm.links[5].length=1.0"), ("--set", "a..b=1")]
 
 
+# [robust] and [uncertainty] values each must refuse (in the bundled robust_two_link design)
+_STUDIES = {
+    "robust.controller": ["'LQX'", "1", "'nobody'"],
+    "robust.joints": ["0", "[3]", "[1, 1]", "'one'"],
+    "robust.range": ["[2.0, 4.0]", "[0.5]", "[0.0, 2.0]", "[1e-300, 1e300]"],
+    "robust.objective": ["'dampin'"],
+    "robust.min_disk_margin": ["0.0", "2.0", "nan"],
+    "robust.max_settling_time": ["0.0", "-1.0"],
+    "robust.n_starts": ["0"],
+    "robust.max_evaluations": ["5", "1000000000"],
+    "robust.n_grid": ["2"],
+    "robust.span": ["1.0", "0.5"],
+    "robust.workers": ["0", "100000"],
+    "uncertainty.parameters": ["{}", "{ bogus = [1.0, 2.0] }", "{ joint_stiffness1 = [300.0, 400.0] }",
+                               "{ joint_stiffness3 = [1.0, 2.0] }", "{ payload_mass = [0.5, 0.1] }",
+                               "{ damping_ratio1 = [0.0, 1.5] }", "{ joint_stiffness1 = [1e-300, 1e300] }"],
+    "uncertainty.distributions": ["{ joint_stiffness1 = { kind = 'normal' } }",
+                                  "{ joint_stiffness1 = { kind = 'lognormal' } }",
+                                  "{ joint_stiffness1 = { kind = 'lognormal', log_std = 100.0 } }",
+                                  "{ hub_inertia1 = { kind = 'uniform' } }"],
+    "uncertainty.samples": ["0", "1000000000"],
+    "uncertainty.k_max": ["0.0", "inf"],
+    "uncertainty.margin_rtol": ["0.5"],
+    "uncertainty.workers": ["100000"],
+}
+
+
 def _set_variants():
     out = []
     for name in ("two_link", "single_link_rig", "vertical_gravity", "monte_carlo", "seed_study"):
@@ -163,6 +190,31 @@ def test_at_least_100_generated_variants_are_refused_with_their_key(tmp_path, mo
         _assert_refused(rc, captured.err, key, argv)
         assert captured.out == ""
         assert list(tmp_path.iterdir()) == [], (argv, list(tmp_path.iterdir()))
+
+
+def test_study_section_variants_are_refused_with_their_key(tmp_path, monkeypatch, capsys):
+    """Every [robust] / [uncertainty] variant, through check, run --dry-run and run (computing replaced)."""
+    import flexctrl.report
+
+    def tripwire(*a, **k):
+        raise AssertionError("run_design computed a design that should have been refused")
+
+    monkeypatch.setattr(flexctrl.report, "_run_design", tripwire)
+    monkeypatch.chdir(tmp_path)
+    k = 0
+    for key, values in _STUDIES.items():
+        for v in values:
+            command = ("check", "dry", "run")[k % 3]
+            k += 1
+            argv = ["check", "robust_two_link"] if command == "check" else \
+                ["run", "robust_two_link", "--out", str(tmp_path / "out"), "--quiet"] + \
+                (["--dry-run"] if command == "dry" else [])
+            rc = main(argv + ["--set", f"{key}={v}"])
+            captured = capsys.readouterr()
+            _assert_refused(rc, captured.err, key, argv + [v])
+            assert captured.out == ""
+            assert list(tmp_path.iterdir()) == [], (argv, list(tmp_path.iterdir()))
+    assert k >= 40
 
 
 def test_files_that_are_not_designs_are_refused(tmp_path, capsys):

@@ -71,7 +71,7 @@ def robust(r) -> list:
                "**Not certified**: on at least one tuned joint the tuned controller's stability interval does not "
                "contain the requested range; the interval shown is the widest range this structure achieved here.")
     return ["## Robust design", "",
-            f"{rep.tuned_spec.name}: the {rep.entry.type} entry {rep.entry.name!r} retuned as a {rep.structure} for "
+            f"{rep.tuned_spec.name}: the {rep.entry.type} entry {rep.entry.name!r} retuned with the structure {rep.structure} for "
             f"the best worst-case {what} (continuous equivalent s = ln z / dt) over truth plants spanning {ranges}; "
             f"{list(r.design.truth_modes)} truth modes per link, no computation delay. Nelder-Mead in log10 of the "
             f"parameters from the entry's values and {rs.n_starts - 1} seeded Latin-hypercube starts (seed "
