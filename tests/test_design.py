@@ -24,7 +24,7 @@ def _problems(text, overrides=()):
 
 def test_bundled_designs_are_valid():
     names = sorted(p.stem for p in DESIGNS.glob("*.toml"))
-    assert names == ["monte_carlo", "seed_study", "single_link_rig", "two_link", "vertical_gravity"]
+    assert names == ["monte_carlo", "robust_two_link", "seed_study", "single_link_rig", "two_link", "vertical_gravity"]
     for p in DESIGNS.glob("*.toml"):
         load_design(p)
 
