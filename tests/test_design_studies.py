@@ -111,8 +111,9 @@ def test_tuned_options_describe_the_tuned_controller():
 
     d = load_design(ROBUST)
     dm = coupled_model(d.arm, d.configuration, n_modes=d.design_modes, lumping=d.lumping)
-    for name in ("LQI", "PD"):
-        entry = next(c for c in d.controllers if c.name == name)
+    lqg = dataclasses.replace(next(c for c in d.controllers if c.name == "LQI"), name="LQG", type="lqg")
+    for name in ("LQI", "PD", "LQG"):
+        entry = lqg if name == "LQG" else next(c for c in d.controllers if c.name == name)
         st = robust_structure(dataclasses.replace(d.robust, controller=name), entry, d)
         params = st.initial * np.linspace(0.5, 2.0, st.initial.size)  # distinct values per parameter
         spec = dataclasses.replace(entry, options=tuned_options(entry, dict(zip(st.names, params))))

@@ -11,8 +11,9 @@ has figures, a function in :mod:`.files`.
 :func:`run_design` writes DIR/report.md (figures embedded), DIR/summary.json (every number of the
 report), DIR/*.png, DIR/*.csv and DIR/design.resolved.json. Each report file is written to a
 temporary name and renamed, so a crash never leaves a half-written report; only the robustness
-results files (``robustness_<controller>.jsonl``) grow sample by sample, which is what lets an
-interrupted run resume.
+and uncertainty results files (``robustness_<controller>.jsonl``, ``uncertainty_<controller>.jsonl``)
+grow sample by sample, which is what lets an interrupted run resume. With a ``[robust]`` section the
+tuned controller joins the runs (:mod:`.robust`); ``[uncertainty]`` adds :mod:`.uncertainty`.
 """
 
 from __future__ import annotations

@@ -2,10 +2,12 @@
 
 :func:`compute_report` runs the stages in the data flow's order - the seed's dimensionless study,
 each link's modes, the design and truth models, the controllers' runs on the truth plant
-(:mod:`.runs`), the loop analyses and robustness study (:mod:`.loops`), the findings
+(:mod:`.runs`) and the ``[robust]`` tuned controller's (:mod:`.robust`), the loop analyses and
+robustness study (:mod:`.loops`), the ``[uncertainty]`` analyses (:mod:`.uncertainty`), the findings
 (:mod:`.findings`) - and returns a frozen :class:`Report`. The markdown (:mod:`.markdown`) and the
 files (:mod:`.files`) are pure functions of it. The only files written during the computation are
-the robustness studies' sample-by-sample results (what lets an interrupted run resume).
+the robustness and uncertainty studies' sample-by-sample results (what lets an interrupted run
+resume).
 """
 
 from __future__ import annotations
