@@ -22,8 +22,8 @@ Linear controllers are discrete-time LTI systems in deviation variables about th
 
     xc[k+1] = Ac xc[k] + Bc [y[k] - y0; r[k] - r0],   u[k] = u0 + Cc xc[k] + Dc [y[k] - y0; r[k] - r0],
 
-available as a named python-control system by :meth:`LinearController.as_lti`; that is what
-:func:`flexctrl.closed_loop` interconnects with a plant.
+available as a named python-control system by :meth:`LinearController.as_lti` (for a user's own
+interconnections; :func:`flexctrl.closed_loop` assembles the sampled loop's matrices directly).
 
 Actuator saturation (DESIGN 4.1: controllers see the torque actually applied). A controller that
 knows the actuator limit |tau_i| <= torque_limit_i (:meth:`LinearController.with_torque_limit`)

@@ -87,8 +87,8 @@ SCHEMA = Section("A flexctrl design.", {
         "payload": Section("Rigid payload at the last link's tip.", {
             "mass": Field("float", "payload mass", "kg", required=True, **_NONNEG),
             "inertia": Field("float", "inertia about its own centre of mass", "kg m^2", required=True, **_NONNEG),
-            "offset": Field("float", "centre of mass beyond the tip, along the tip tangent", "m", default=0.0,
-                            **_NONNEG),
+            "offset": Field("float", "centre of mass beyond the tip, along the tip tangent (negative: inboard "
+                            "of the tip; any finite value is admissible)", "m", default=0.0),
         }),
     }),
     "models": Section("Mode counts, operating point and lumping policy.", {

@@ -23,6 +23,10 @@ base (K = 0, alpha = 0) is Phi = X / sqrt(1/3 + Lambda + Gamma + 2 mu).
 
 Integrals use Gauss-Legendre quadrature with enough nodes for the highest mode kept (its error is
 below 1e-14 for the products of two modes, checked in the tests against an independent reference).
+
+This module is over the upper layers' ~500-line guideline on purpose: the bounded basis, its numba
+kernels and the eq. 30 normalisation share one set of conventions (row scalings, the Krylov switch
+at alpha = 1), and splitting them would spread those invariants over files that each need all of them.
 """
 
 from __future__ import annotations

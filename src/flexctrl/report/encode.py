@@ -6,27 +6,15 @@ import math
 
 import numpy as np
 
+from ..jsonio import to_jsonable
+
 __all__ = ["jsonable", "slug", "fmt"]
 
 
 def jsonable(v):
-    """``v`` with numpy scalars and arrays made plain; NaN -> None, +/-inf -> "inf"/"-inf", complex -> [re, im]."""
-    if isinstance(v, dict):
-        return {str(k): jsonable(w) for k, w in v.items()}
-    if isinstance(v, (list, tuple)):
-        return [jsonable(w) for w in v]
-    if isinstance(v, (np.floating, float)):
-        v = float(v)
-        return v if math.isfinite(v) else (None if math.isnan(v) else ("inf" if v > 0 else "-inf"))
-    if isinstance(v, np.bool_):
-        return bool(v)
-    if isinstance(v, (np.integer,)):
-        return int(v)
-    if isinstance(v, np.ndarray):
-        return jsonable(v.tolist())
-    if isinstance(v, complex):
-        return [v.real, v.imag]
-    return v
+    """``v`` as plain JSON values: the project's one encoder, :func:`flexctrl.jsonio.to_jsonable`
+    (numpy scalars and arrays made plain; NaN -> None, +/-inf -> "inf"/"-inf", complex -> [re, im])."""
+    return to_jsonable(v)
 
 
 def slug(name: str) -> str:
