@@ -36,7 +36,7 @@ _LINK = {
 _COMMON = {
     "arm.payload.mass": ["-1.0", "1e308", "nan"],
     "arm.payload.inertia": ["-1.0", "1e308"],
-    "arm.payload.offset": ["-1.0", "1e200", "nan"],
+    "arm.payload.offset": ["-1e200", "1e200", "nan"],  # signed offsets are admissible: only extremes
     "models.truth_modes": ["0", "10000", "-1", "1.5", "'many'"],
     "models.design_modes": ["0", "10000"],
     "models.truth": ["'exact'", "1"],

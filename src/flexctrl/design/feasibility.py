@@ -108,7 +108,7 @@ def _payload_scales(arm, out: list) -> bool:
     m_link, j_link = last.linear_density * last.length, last.linear_density * last.length ** 3 / 3
     checks = (("mass", pl.mass / m_link, f"times the last link's mass ({m_link:.4g} kg)"),
               ("inertia", pl.inertia / j_link, f"times the last link's inertia about its joint ({j_link:.4g} kg m^2)"),
-              ("offset", pl.offset / last.length, f"times the last link's length ({last.length:g} m)"))
+              ("offset", abs(pl.offset) / last.length, f"times the last link's length ({last.length:g} m), in size"))
     ok = True
     for key, ratio, what in checks:
         if not ratio <= RATIO_LIMIT:

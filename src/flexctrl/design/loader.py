@@ -190,25 +190,27 @@ def _output_names(n: int) -> list[str]:
     return list(output_names(n))
 
 
-def _build(data: dict, source: str, problems: list[Problem]) -> Design | None:
-    arm = None
-    n = None
-    if "arm" in data:
-        links = []
-        for i, ld in enumerate(data["arm"]["links"]):
-            try:
-                links.append(Link(**ld))
-            except (ParameterError, TypeError) as exc:
-                problems.append(Problem(f"arm.links[{i}]", str(exc)))
-        payload = None
-        if "payload" in data["arm"]:
-            try:
-                payload = Payload(**data["arm"]["payload"])
-            except (ParameterError, TypeError) as exc:
-                problems.append(Problem("arm.payload", str(exc)))
-        if len(links) == len(data["arm"]["links"]):
-            arm = Arm(links=links, payload=payload, gravity=data["arm"].get("gravity", 0.0))
-            n = arm.n_links
+def _arm(data: dict, problems: list[Problem]) -> Arm | None:
+    """The [arm] section as an Arm (None if a link or the payload is invalid: each problem recorded)."""
+    links = []
+    for i, ld in enumerate(data["arm"]["links"]):
+        try:
+            links.append(Link(**ld))
+        except (ParameterError, TypeError) as exc:
+            problems.append(Problem(f"arm.links[{i}]", str(exc)))
+    payload = None
+    if "payload" in data["arm"]:
+        try:
+            payload = Payload(**data["arm"]["payload"])
+        except (ParameterError, TypeError) as exc:
+            problems.append(Problem("arm.payload", str(exc)))
+    if len(links) != len(data["arm"]["links"]):
+        return None
+    return Arm(links=links, payload=payload, gravity=data["arm"].get("gravity", 0.0))
+
+
+def _required_sections(data: dict, problems: list[Problem]) -> list[str]:
+    """The sections that need [arm] (returned) and the cross-section requirements (recorded)."""
     needs_arm = [k for k in ("models", "controllers", "maneuver", "robustness", "robust", "uncertainty") if k in data]
     if needs_arm and "arm" not in data:
         problems.append(Problem("arm", f"missing required section (needed by {', '.join(needs_arm)})"))
@@ -217,94 +219,127 @@ def _build(data: dict, source: str, problems: list[Problem]) -> Design | None:
     for key, what in (("robustness", "the robustness study"), ("robust", "[robust]"), ("uncertainty", "[uncertainty]")):
         if key in data and "controllers" not in data:
             problems.append(Problem("controllers", f"missing required section ({what} needs controllers)"))
-    if arm is None or n is None:
-        return None if needs_arm else Design(
-            name=data["name"], arm=None, design_modes=None, truth_modes=None, configuration=None, lumping=None,
-            truth="nonlinear", controllers=(), maneuver=None, t_final=None, torque_limit=None, robustness=None,
-            seed_figures=data.get("seed_figures"), source=source, data=data)
-    models = data.get("models", {})
+    return needs_arm
+
+
+def _mode_counts(models: dict, n: int, problems: list[Problem]):
     dm = _per_link("models.design_modes", models["design_modes"], n, problems, int)
     tm = _per_link("models.truth_modes", models["truth_modes"], n, problems, int)
     if dm and tm and any(t < d for d, t in zip(dm, tm)):
         problems.append(Problem("models.truth_modes", f"expected >= design_modes on every link (models.design_modes = "
                                                       f"{list(dm)}: the truth plant has more modes than the design), "
                                                       f"got {list(tm)}"))
+    return dm, tm
+
+
+def _maneuver(data: dict, n: int, problems: list[Problem]):
+    """(Maneuver, t_final [s], torque_limit [N m]) of the [maneuver] section (each None if absent/invalid)."""
     maneuver = t_final = limit = None
-    if "maneuver" in data:
-        m = data["maneuver"]
-        for key in ("start", "goal"):
-            if len(m[key]) != n:
-                problems.append(Problem(f"maneuver.{key}", f"expected {n} joint angles [rad], got {len(m[key])}"))
-        if len(m["start"]) == n and len(m["goal"]) == n:
-            maneuver = Maneuver(start=tuple(m["start"]), goal=tuple(m["goal"]), duration=m["duration"])
-            t_final = float(m["t_final"])
-            if t_final < m["duration"]:
-                problems.append(Problem("maneuver.t_final", f"expected >= maneuver.duration = {m['duration']:g} s, "
-                                                               f"got {t_final:g}"))
-        if "torque_limit" in m:
-            limit = _per_link("maneuver.torque_limit", m["torque_limit"], n, problems)
+    if "maneuver" not in data:
+        return maneuver, t_final, limit
+    m = data["maneuver"]
+    for key in ("start", "goal"):
+        if len(m[key]) != n:
+            problems.append(Problem(f"maneuver.{key}", f"expected {n} joint angles [rad], got {len(m[key])}"))
+    if len(m["start"]) == n and len(m["goal"]) == n:
+        maneuver = Maneuver(start=tuple(m["start"]), goal=tuple(m["goal"]), duration=m["duration"])
+        t_final = float(m["t_final"])
+        if t_final < m["duration"]:
+            problems.append(Problem("maneuver.t_final", f"expected >= maneuver.duration = {m['duration']:g} s, "
+                                                           f"got {t_final:g}"))
+    if "torque_limit" in m:
+        limit = _per_link("maneuver.torque_limit", m["torque_limit"], n, problems)
+    return maneuver, t_final, limit
+
+
+def _controller_keys(c: dict, p: str, n: int, outputs: list[str], problems: list[Problem]) -> None:
+    """Checks of one [[controllers]] entry that the schema cannot express (type-dependent keys, names)."""
+    t = c["type"]
+    need = {"pd": ("kp", "kd"), "lqg": ("Q",), "lqi": ("Q",), "mpc": ("Q",), "nmpc": ("Q",)}[t]
+    for key in need:
+        if key not in c:
+            problems.append(Problem(f"{p}.{key}", f"missing (required by type {t!r})"))
+    for key in ("kp", "kd", "R", "integral_weight"):
+        if key in c and isinstance(c[key], list) and len(c[key]) != n:
+            problems.append(Problem(f"{p}.{key}", f"expected one value or {n} (one per joint), got {len(c[key])}"))
+    for name in c.get("Q", {}):
+        if name not in outputs:
+            problems.append(Problem(f"{p}.Q.{name}", f"not an output of the arm; outputs are {outputs}"))
+    for s in c.get("sensors", []):
+        if s not in outputs:
+            problems.append(Problem(f"{p}.sensors", f"{s!r} is not an output of the arm; outputs are {outputs}"))
+    if "rate_filter" in c and t != "pd":
+        problems.append(Problem(f"{p}.rate_filter", f"applies to type 'pd' only, this controller is {t!r}; "
+                                                     "remove the key"))
+    for key, types in (("anti_windup", ("lqi",)), ("preview", ("mpc",))):
+        if key in c and t not in types:
+            problems.append(Problem(f"{p}.{key}", f"applies to type {' or '.join(map(repr, types))} only, this "
+                                                  f"controller is {t!r}; remove the key"))
+    if t in ("mpc", "nmpc") and c.get("shaper", "none") != "none":
+        problems.append(Problem(f"{p}.shaper", "shapers apply to linear controllers (pd, lqg, lqi) only"))
+    if "shaper_modes" in c and c.get("shaper", "none") == "none":
+        problems.append(Problem(f"{p}.shaper_modes", "applies only with a shaper; set shaper (e.g. \"zv\") or "
+                                                      "remove the key"))
+
+
+def _controllers(data: dict, n: int, limit, problems: list[Problem]) -> list[ControllerSpec]:
+    outputs = _output_names(n)
+    entries = data.get("controllers", [])
+    if len({c["name"] for c in entries}) != len(entries):
+        problems.append(Problem("controllers", "controller names must be unique"))
+    ctrls = []
+    for i, c in enumerate(entries):
+        p, t = f"controllers[{i}]", c["type"]
+        _controller_keys(c, p, n, outputs, problems)
+        if t in ("lqg", "lqi") and "sensors" not in c:
+            c["sensors"] = [f"theta{j + 1}" for j in range(n)]
+        for key, types in (("anti_windup", ("lqi",)), ("preview", ("mpc",))):
+            if t in types:
+                c.setdefault(key, True)
+        if t in ("mpc", "nmpc") and limit is None:
+            problems.append(Problem("maneuver.torque_limit", f"required by {p} (type {t!r}): MPC needs torque limits"))
+        options = {k: v for k, v in c.items() if k not in ("name", "type", "dt", "delay")}
+        ctrls.append(ControllerSpec(name=c["name"], type=t, dt=float(c["dt"]), options=options,
+                                    delay=int(c.get("delay", 0))))
+    return ctrls
+
+
+def _robustness(r: dict, arm: Arm, problems: list[Problem]) -> RobustnessSpec:
+    n = arm.n_links
+    if not 1 <= r["joint"] <= n:
+        problems.append(Problem("robustness.joint", f"expected a joint number in 1..{n}, got {r['joint']}"))
+    rng = r["range"]
+    if len(rng) != 2 or not (0 < rng[0] < 1 < rng[1] < math.inf):
+        problems.append(Problem("robustness.range", f"expected [low, high] factors with 0 < low < 1 < high (the "
+                                                    f"range must contain the nominal stiffness), got {rng}"))
+    elif 1 <= r["joint"] <= n and not (0 < arm.links[r["joint"] - 1].joint_stiffness < math.inf):
+        problems.append(Problem("robustness.joint", "the nominal joint_stiffness of this joint must be finite and "
+                                                    "> 0 to study its uncertainty"))
+    return RobustnessSpec(joint=r["joint"] - 1, kind=r["kind"], range=tuple(rng), samples=r["samples"],
+                          distribution=r["distribution"], spread=r["spread"], seed=r["seed"],
+                          executor=r["executor"], workers=r["workers"], simulate=r["simulate"],
+                          interval=r["interval"])
+
+
+def _build(data: dict, source: str, problems: list[Problem]) -> Design | None:
+    """The Design of a schema-valid ``data``, section by section; every problem found is recorded."""
+    arm = _arm(data, problems) if "arm" in data else None
+    needs_arm = _required_sections(data, problems)
+    if arm is None:
+        return None if needs_arm else Design(
+            name=data["name"], arm=None, design_modes=None, truth_modes=None, configuration=None, lumping=None,
+            truth="nonlinear", controllers=(), maneuver=None, t_final=None, torque_limit=None, robustness=None,
+            seed_figures=data.get("seed_figures"), source=source, data=data)
+    n = arm.n_links
+    models = data.get("models", {})
+    dm, tm = _mode_counts(models, n, problems)
+    maneuver, t_final, limit = _maneuver(data, n, problems)
     cfg = models.get("configuration")
     if cfg is not None and len(cfg) != n:
         problems.append(Problem("models.configuration", f"expected {n} joint angles [rad], got {len(cfg)}"))
     configuration = tuple(cfg) if cfg is not None else (maneuver.start if maneuver else tuple([0.0] * n))
-    outputs = _output_names(n)
-    ctrls = []
-    for i, c in enumerate(data.get("controllers", [])):
-        p = f"controllers[{i}]"
-        t = c["type"]
-        need = {"pd": ("kp", "kd"), "lqg": ("Q",), "lqi": ("Q",), "mpc": ("Q",), "nmpc": ("Q",)}[t]
-        for key in need:
-            if key not in c:
-                problems.append(Problem(f"{p}.{key}", f"missing (required by type {t!r})"))
-        for key in ("kp", "kd", "R", "integral_weight"):
-            if key in c and isinstance(c[key], list) and len(c[key]) != n:
-                problems.append(Problem(f"{p}.{key}", f"expected one value or {n} (one per joint), got {len(c[key])}"))
-        for key in ("Q",):
-            for name in c.get(key, {}):
-                if name not in outputs:
-                    problems.append(Problem(f"{p}.Q.{name}", f"not an output of the arm; outputs are {outputs}"))
-        for s in c.get("sensors", []):
-            if s not in outputs:
-                problems.append(Problem(f"{p}.sensors", f"{s!r} is not an output of the arm; outputs are {outputs}"))
-        if t in ("lqg", "lqi") and "sensors" not in c:
-            c["sensors"] = [f"theta{j + 1}" for j in range(n)]
-        if "rate_filter" in c and t != "pd":
-            problems.append(Problem(f"{p}.rate_filter", f"applies to type 'pd' only, this controller is {t!r}; "
-                                                         "remove the key"))
-        for key, types in (("anti_windup", ("lqi",)), ("preview", ("mpc",))):
-            if key in c and t not in types:
-                problems.append(Problem(f"{p}.{key}", f"applies to type {' or '.join(map(repr, types))} only, this "
-                                                      f"controller is {t!r}; remove the key"))
-            elif t in types:
-                c.setdefault(key, True)
-        if t in ("mpc", "nmpc") and c.get("shaper", "none") != "none":
-            problems.append(Problem(f"{p}.shaper", "shapers apply to linear controllers (pd, lqg, lqi) only"))
-        if "shaper_modes" in c and c.get("shaper", "none") == "none":
-            problems.append(Problem(f"{p}.shaper_modes", "applies only with a shaper; set shaper (e.g. \"zv\") or "
-                                                          "remove the key"))
-        if t in ("mpc", "nmpc") and limit is None:
-            problems.append(Problem("maneuver.torque_limit", f"required by {p} (type {t!r}): MPC needs torque limits"))
-        if len({cc["name"] for cc in data["controllers"]}) != len(data["controllers"]) and i == 0:
-            problems.append(Problem("controllers", "controller names must be unique"))
-        options = {k: v for k, v in c.items() if k not in ("name", "type", "dt", "delay")}
-        ctrls.append(ControllerSpec(name=c["name"], type=t, dt=float(c["dt"]), options=options,
-                                    delay=int(c.get("delay", 0))))
-    rob = None
-    if "robustness" in data:
-        r = data["robustness"]
-        if not 1 <= r["joint"] <= n:
-            problems.append(Problem("robustness.joint", f"expected a joint number in 1..{n}, got {r['joint']}"))
-        rng = r["range"]
-        if len(rng) != 2 or not (0 < rng[0] < 1 < rng[1] < math.inf):
-            problems.append(Problem("robustness.range", f"expected [low, high] factors with 0 < low < 1 < high (the "
-                                                        f"range must contain the nominal stiffness), got {rng}"))
-        elif 1 <= r["joint"] <= n and not (0 < arm.links[r["joint"] - 1].joint_stiffness < math.inf):
-            problems.append(Problem("robustness.joint", "the nominal joint_stiffness of this joint must be finite and "
-                                                        "> 0 to study its uncertainty"))
-        rob = RobustnessSpec(joint=r["joint"] - 1, kind=r["kind"], range=tuple(rng), samples=r["samples"],
-                             distribution=r["distribution"], spread=r["spread"], seed=r["seed"],
-                             executor=r["executor"], workers=r["workers"], simulate=r["simulate"],
-                             interval=r["interval"])
+    ctrls = _controllers(data, n, limit, problems)
+    rob = _robustness(data["robustness"], arm, problems) if "robustness" in data else None
     robust = robust_spec(data["robust"], arm, ctrls, problems) if "robust" in data else None
     if robust is not None and robust.max_settling_time is not None and maneuver is None:
         problems.append(Problem("robust.max_settling_time", "needs the design's [maneuver]"))
