@@ -337,3 +337,13 @@ def test_an_uncontrollable_marginal_mode_is_a_parameter_error_not_a_solver_error
     with pytest.raises(ParameterError, match="uncontrollable") as exc:
         riccati.dlqr(A, B, np.eye(2), np.eye(1))
     assert not isinstance(exc.value, SolverError)
+
+
+def test_the_nmpc_stage_cache_is_bounded_and_clearable():
+    from flexctrl.controllers.mpc.integration import STAGE_FUNCTIONS_CACHED, _stage_function
+    from flexctrl.controllers.nmpc import clear_stage_cache
+
+    _stage_function((1,), False)
+    assert _stage_function.cache_info().maxsize == STAGE_FUNCTIONS_CACHED and _stage_function.cache_info().currsize >= 1
+    clear_stage_cache()
+    assert _stage_function.cache_info().currsize == 0

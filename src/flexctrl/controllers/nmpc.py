@@ -9,7 +9,8 @@ the extended Kalman filter in :mod:`~flexctrl.controllers.mpc.estimators`, the R
 from .mpc.estimators import EKFState, ExtendedKalmanFilter, StateEstimator, extended_kalman_filter
 from .mpc.nonlinear import NMPCState, NMPCWorkspace, NonlinearMPC
 from .mpc.nonlinear_design import nonlinear_mpc
+from .mpc.integration import clear_stage_cache
 from .mpc.solution import MPCSolution
 
 __all__ = ["NonlinearMPC", "NMPCState", "NMPCWorkspace", "ExtendedKalmanFilter", "EKFState", "StateEstimator",
-           "MPCSolution", "nonlinear_mpc", "extended_kalman_filter"]
+           "MPCSolution", "nonlinear_mpc", "extended_kalman_filter", "clear_stage_cache"]

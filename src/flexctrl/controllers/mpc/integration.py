@@ -25,10 +25,13 @@ from ...errors import ParameterError
 from ...integrators import jit_compile, rk4
 from ...models.arm import ArmDynamics
 
-__all__ = ["check_substeps"]
+__all__ = ["check_substeps", "clear_stage_cache", "STAGE_FUNCTIONS_CACHED"]
+
+#: compiled stage functions kept per process (one per arm structure and compile flag)
+STAGE_FUNCTIONS_CACHED = 16
 
 
-@functools.lru_cache(maxsize=16)
+@functools.lru_cache(maxsize=STAGE_FUNCTIONS_CACHED)
 def _stage_function(n_modes: tuple[int, ...], compiled: bool) -> ca.Function:
     """(x, u, p) -> (x_dot, df/dx, df/du) of the arm structure ``n_modes``, JIT-compiled if asked."""
     from ...models.arm import arm_symbolic
@@ -42,6 +45,11 @@ def _stage_function(n_modes: tuple[int, ...], compiled: bool) -> ca.Function:
     stage = ca.Function("arm_stage", [x, u, p], [f, A, B], ["x", "u", "p"], ["f", "A", "B"])
     # the project's one JIT policy (flexctrl.integrators): same flags, its build folder removed
     return jit_compile(stage, name="arm_stage_jit") if compiled else stage
+
+
+def clear_stage_cache() -> None:
+    """Forget the cached (and compiled) NMPC stage functions; the next NMPC built rebuilds its own."""
+    _stage_function.cache_clear()
 
 
 class _MappedStage:
