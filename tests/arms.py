@@ -21,3 +21,21 @@ def two_link_arm(*, damping_ratio: float = 0.0, gravity: float = 0.0, scale: flo
         payload=Payload(mass=0.2, inertia=1e-4, offset=0.02),
         gravity=gravity,
     )
+
+
+def baseline_pd(*, dt: float = 0.002):
+    """The tests' joint PD on the test arm (kp [8, 1] N m/rad, kd [2.5, 0.1] N m s/rad)."""
+    from flexctrl.controllers.pd import joint_pd
+
+    return joint_pd([8.0, 1.0], [2.5, 0.1], dt=dt, n_joints=2)
+
+
+def baseline_lqg(arm: Arm, *, integral: bool, dt: float = 0.002, integral_weight: float = 100.0):
+    """The tests' LQG (or LQI) on ``arm``'s 2-mode design model, reading joint angles and deflections."""
+    from flexctrl.controllers.lqr import lqg, lqr_design
+    from flexctrl.models.linearize import coupled_model
+
+    design = coupled_model(arm, [0.0, 0.0], n_modes=2)
+    d = lqr_design(design, {"theta1": 400.0, "theta2": 400.0, "tip_deflection1": 1e3, "tip_deflection2": 1e3},
+                   1.0, dt=dt, integral=integral, integral_weight=integral_weight)
+    return lqg(d, sensors=["theta1", "theta2", "joint_deflection1", "joint_deflection2"])

@@ -21,8 +21,7 @@ import numpy as np
 import pytest
 import threadpoolctl
 
-from arms import two_link_arm
-from flexctrl.controllers.lqr import lqg, lqr_design
+from arms import baseline_lqg, baseline_pd, two_link_arm
 from flexctrl.controllers.pd import joint_pd
 from flexctrl.jsonio import canonical_dumps, compact_dumps, to_jsonable
 from flexctrl.models.linearize import coupled_model
@@ -45,15 +44,12 @@ def arm():
 
 @pytest.fixture(scope="module")
 def pd():
-    return joint_pd([8.0, 1.0], [2.5, 0.1], dt=DT, n_joints=2)
+    return baseline_pd(dt=DT)
 
 
 @pytest.fixture(scope="module")
 def lqg_ctl(arm):
-    design = coupled_model(arm, [0.0, 0.0], n_modes=2)
-    d = lqr_design(design, {"theta1": 400.0, "theta2": 400.0, "tip_deflection1": 1e3, "tip_deflection2": 1e3},
-                   1.0, dt=DT)
-    return lqg(d, sensors=["theta1", "theta2", "joint_deflection1", "joint_deflection2"])
+    return baseline_lqg(arm, integral=False, dt=DT)
 
 
 # ------------------------------------------------------------------------------------------

@@ -25,8 +25,7 @@ import scipy.linalg
 import scipy.optimize
 
 import flexctrl
-from arms import two_link_arm
-from flexctrl.controllers.lqr import lqg, lqr_design
+from arms import baseline_lqg, baseline_pd, two_link_arm
 from flexctrl.controllers.pd import joint_pd
 from flexctrl.errors import ParameterError
 from flexctrl.models.linearize import coupled_model
@@ -47,15 +46,12 @@ def arm():
 
 @pytest.fixture(scope="module")
 def pd():
-    return joint_pd([8.0, 1.0], [2.5, 0.1], dt=DT, n_joints=2)
+    return baseline_pd(dt=DT)
 
 
 @pytest.fixture(scope="module")
 def lqi(arm):
-    design = coupled_model(arm, [0.0, 0.0], n_modes=2)
-    d = lqr_design(design, {"theta1": 400.0, "theta2": 400.0, "tip_deflection1": 1e3, "tip_deflection2": 1e3},
-                   1.0, dt=DT, integral=True, integral_weight=100.0)
-    return lqg(d, sensors=["theta1", "theta2", "joint_deflection1", "joint_deflection2"])
+    return baseline_lqg(arm, integral=True, dt=DT)
 
 
 # ------------------------------------------------------------------------------------------
