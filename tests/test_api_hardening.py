@@ -7,11 +7,8 @@ the boundary conditions (signed mu), the finite-element model of tests/reference
 
 from __future__ import annotations
 
-import importlib.util
 import math
-import sys
 import warnings
-from pathlib import Path
 
 import mpmath as mp
 import numpy as np
@@ -34,19 +31,10 @@ from flexctrl.modal.roots import (
 from flexctrl.modal.shapes import MAX_SHAPE_MODES, modal_integrals, mode_shapes
 from flexctrl.params import Arm, DimensionlessGroups, Link, Payload, TipBody
 
-REF = Path(__file__).parent / "reference"
 
 
-def _load(name):
-    spec = importlib.util.spec_from_file_location(f"_ref_{name}_hardening", REF / f"{name}.py")
-    mod = importlib.util.module_from_spec(spec)
-    sys.modules[spec.name] = mod
-    spec.loader.exec_module(mod)
-    return mod
-
-
-fem = _load("fem")
-mpref = _load("mp_reference")
+from reference import fem  # noqa: E402
+from reference import mp_reference as mpref  # noqa: E402
 
 LINK = dict(length=1.0, flexural_rigidity=1.0, linear_density=1.0, joint_stiffness=1.0, hub_inertia=1.0)
 

@@ -14,11 +14,8 @@ References used here are independent of the CasADi energy assembly under test:
 from __future__ import annotations
 
 import functools
-import importlib.util
 import math
 import shutil
-import sys
-from pathlib import Path
 
 import casadi as ca
 import numpy as np
@@ -31,13 +28,8 @@ from flexctrl.models.arm import arm_dynamics, arm_symbolic
 from flexctrl.models.linearize import coupled_model
 from flexctrl.params import Arm, Link
 
-_spec = importlib.util.spec_from_file_location(
-    "_fem_reference", Path(__file__).parent / "reference" / "fem.py"
-)
 from arms import two_link_arm
-fem = importlib.util.module_from_spec(_spec)
-sys.modules[_spec.name] = fem  # needed by dataclasses during exec
-_spec.loader.exec_module(fem)
+from reference import fem
 
 G = 9.81
 

@@ -9,21 +9,13 @@ Notation: ``b = beta l`` with ``beta^4 = rho omega^2 / EI``, i.e.
 
 from __future__ import annotations
 
-import importlib.util
 import math
-import sys
-from pathlib import Path
 
 import numpy as np
 import pytest
 from scipy.optimize import brentq
 
-_spec = importlib.util.spec_from_file_location(
-    "_fem_reference", Path(__file__).parent / "reference" / "fem.py"
-)
-fem = importlib.util.module_from_spec(_spec)
-sys.modules[_spec.name] = fem  # needed by dataclasses during exec
-_spec.loader.exec_module(fem)
+from reference import fem
 fem_link_frequencies = fem.fem_link_frequencies
 
 # Roots b = beta l (tabulated, 15 significant digits).

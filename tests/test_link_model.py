@@ -2,10 +2,7 @@
 
 from __future__ import annotations
 
-import importlib.util
 import math
-import sys
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -15,10 +12,7 @@ from flexctrl.models.link import link_model
 from flexctrl.models.lumping import LumpingPolicy, lumped_tip_bodies
 from arms import two_link_arm
 
-_spec = importlib.util.spec_from_file_location("_fem_link", Path(__file__).parent / "reference" / "fem.py")
-fem = importlib.util.module_from_spec(_spec)
-sys.modules[_spec.name] = fem
-_spec.loader.exec_module(fem)
+from reference import fem
 
 
 def _arm(sigma=50.0, J_h=0.02, payload=True, zeta=0.0):

@@ -7,10 +7,8 @@ finite-element model of tests/reference/fem.py, published values, and closed for
 
 from __future__ import annotations
 
-import importlib.util
 import json
 import math
-import sys
 from pathlib import Path
 
 import mpmath as mp
@@ -25,16 +23,8 @@ from flexctrl.errors import InadmissibleTipBodyError, NotCertifiedWarning, Param
 REF = Path(__file__).parent / "reference"
 
 
-def _load(name):
-    spec = importlib.util.spec_from_file_location(f"_ref_{name}", REF / f"{name}.py")
-    mod = importlib.util.module_from_spec(spec)
-    sys.modules[spec.name] = mod
-    spec.loader.exec_module(mod)
-    return mod
-
-
-fem = _load("fem")
-mpref = _load("mp_reference")
+from reference import fem  # noqa: E402
+from reference import mp_reference as mpref  # noqa: E402
 TABLE = json.loads((REF / "wave_numbers_mp.json").read_text())["cases"]
 
 

@@ -27,7 +27,6 @@ import time
 import control
 import numpy as np
 import pytest
-import scipy.integrate
 import scipy.linalg
 import scipy.optimize
 
@@ -53,6 +52,7 @@ from flexctrl.robustness import (
 )
 from flexctrl.robustness import plots
 from flexctrl.robustness.sweeps import _picklable_controller, _Progress
+from reference import one_mode_link
 from arms import two_link_arm
 
 DT = 0.002
@@ -106,46 +106,11 @@ def _same_rows(a, b):
 # A stability boundary derived from the physics (one link, one mode, sampled joint PD)
 # ------------------------------------------------------------------------------------------
 
-L, EI, RHO, JH, ZETA = 0.5, 10.0, 1.0, 0.002, 0.01
-KP, KD, DT1 = 5.0, 0.42, 0.01  # kd dt / J_h = 2.1 > 2: a soft joint leaves the sampled rate loop on the hub alone
+L, EI, RHO, JH, ZETA = one_mode_link.L, one_mode_link.EI, one_mode_link.RHO, one_mode_link.JH, one_mode_link.ZETA
+KP, KD, DT1 = one_mode_link.KP, one_mode_link.KD, one_mode_link.DT  # kd dt / J_h = 2.1 > 2
 
 
-def _mode(alpha, K):
-    """Eq. 23 mode of a free-tip link on a base spring K, normalised to int Phi^2 = 1 (no tip body)."""
-    a = alpha
-    F = np.array([[-2 * a * a, -K * a, -K * a],  # Phi''(0) - K Phi'(0) = 0
-                  [-(math.cos(a) + math.cosh(a)), -math.sin(a), math.sinh(a)],  # Phi''(1) / a^2 = 0
-                  [math.sin(a) - math.sinh(a), -math.cos(a), math.cosh(a)]])  # Phi'''(1) / a^3 = 0
-    c1, c2, c4 = np.linalg.svd(F)[2][-1]
-
-    def phi(X):
-        return c1 * (math.cos(a * X) - math.cosh(a * X)) + c2 * math.sin(a * X) + c4 * math.sinh(a * X)
-
-    norm = math.sqrt(scipy.integrate.quad(lambda X: phi(X) ** 2, 0, 1, epsabs=1e-14, epsrel=1e-13)[0])
-    return lambda X: phi(X) / norm
-
-
-def _rho_physics(sigma):
-    """Spectral radius of the sampled PD loop on the one-mode link model built from the physics."""
-    K = sigma * L / EI
-    alpha = float(flexctrl.wave_numbers(K, 0.0, 0.0, 0.0, n_modes=1)[0])
-    tau = L**2 * math.sqrt(RHO / EI)
-    omega = alpha**2 / tau
-    phi = _mode(alpha, K)
-    m = RHO * L  # modal mass of an eq. 30-normalised mode
-    h = RHO * L**2 * scipy.integrate.quad(lambda X: X * phi(X), 0, 1, epsabs=1e-14, epsrel=1e-13)[0]
-    M = np.array([[JH + RHO * L**3 / 3, h], [h, m]])
-    Kq = np.diag([0.0, m * omega**2])
-    Dq = np.diag([0.0, 2 * ZETA * omega * m])
-    Mi = np.linalg.inv(M)
-    A = np.block([[np.zeros((2, 2)), np.eye(2)], [-Mi @ Kq, -Mi @ Dq]])
-    B = np.concatenate([np.zeros(2), Mi @ [1.0, 0.0]])[:, None]
-    E = np.zeros((5, 5))
-    E[:4, :4], E[:4, 4:] = A, B
-    F = scipy.linalg.expm(E * DT1)
-    Ad, Bd = F[:4, :4], F[:4, 4:]
-    Acl = Ad - Bd @ np.array([[KP, 0.0, KD, 0.0]])  # u = -kp theta - kd theta_dot (deviation)
-    return float(np.max(np.abs(np.linalg.eigvals(Acl))))
+_rho_physics = one_mode_link.spectral_radius
 
 
 def test_stability_boundary_matches_physics_derivation():

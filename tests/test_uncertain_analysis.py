@@ -20,11 +20,11 @@ import math
 
 import numpy as np
 import pytest
-import scipy.integrate
 import scipy.linalg
 import scipy.optimize
 
 import flexctrl
+from reference import one_mode_link
 from arms import baseline_lqg, baseline_pd, two_link_arm
 from flexctrl.controllers.pd import joint_pd
 from flexctrl.errors import ParameterError
@@ -58,41 +58,11 @@ def lqi(arm):
 # The closed-form boundary: one link, one mode, sampled joint PD (built from the physics here)
 # ------------------------------------------------------------------------------------------
 
-L, EI, RHO, JH, ZETA = 0.5, 10.0, 1.0, 0.002, 0.01
-KP, KD, DT1, SIGMA0 = 5.0, 0.42, 0.01, 500.0
+L, EI, RHO, JH, ZETA = one_mode_link.L, one_mode_link.EI, one_mode_link.RHO, one_mode_link.JH, one_mode_link.ZETA
+KP, KD, DT1, SIGMA0 = one_mode_link.KP, one_mode_link.KD, one_mode_link.DT, 500.0
 
 
-def _mode(alpha, K):
-    """Eq. 23 mode of a free-tip link on a base spring K, normalised to int Phi^2 = 1."""
-    a = alpha
-    F = np.array([[-2 * a * a, -K * a, -K * a],
-                  [-(math.cos(a) + math.cosh(a)), -math.sin(a), math.sinh(a)],
-                  [math.sin(a) - math.sinh(a), -math.cos(a), math.cosh(a)]])
-    c1, c2, c4 = np.linalg.svd(F)[2][-1]
-
-    def phi(X):
-        return c1 * (math.cos(a * X) - math.cosh(a * X)) + c2 * math.sin(a * X) + c4 * math.sinh(a * X)
-
-    norm = math.sqrt(scipy.integrate.quad(lambda X: phi(X) ** 2, 0, 1, epsabs=1e-14, epsrel=1e-13)[0])
-    return lambda X: phi(X) / norm
-
-
-def _rho_physics(sigma):
-    K = sigma * L / EI
-    alpha = float(flexctrl.wave_numbers(K, 0.0, 0.0, 0.0, n_modes=1)[0])
-    omega = alpha**2 / (L**2 * math.sqrt(RHO / EI))
-    phi = _mode(alpha, K)
-    m = RHO * L
-    h = RHO * L**2 * scipy.integrate.quad(lambda X: X * phi(X), 0, 1, epsabs=1e-14, epsrel=1e-13)[0]
-    M = np.array([[JH + RHO * L**3 / 3, h], [h, m]])
-    Mi = np.linalg.inv(M)
-    A = np.block([[np.zeros((2, 2)), np.eye(2)], [-Mi @ np.diag([0.0, m * omega**2]),
-                                                  -Mi @ np.diag([0.0, 2 * ZETA * omega * m])]])
-    E = np.zeros((5, 5))
-    E[:4, :4], E[:4, 4] = A, np.concatenate([np.zeros(2), Mi @ [1.0, 0.0]])
-    F = scipy.linalg.expm(E * DT1)
-    Acl = F[:4, :4] - F[:4, 4:] @ np.array([[KP, 0.0, KD, 0.0]])
-    return float(np.max(np.abs(np.linalg.eigvals(Acl))))
+_rho_physics = one_mode_link.spectral_radius
 
 
 @pytest.fixture(scope="module")

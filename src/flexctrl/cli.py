@@ -33,6 +33,7 @@ from pathlib import Path
 
 from .errors import ParameterError
 from .io import atomic_write, png_bytes
+from .design.loader import resolve_design_path
 from .output import check_writable
 
 __all__ = ["main", "load_link_file"]
@@ -153,25 +154,9 @@ def _cmd_seed_figures(args) -> int:
     return 0
 
 
-def _bundled(name: str) -> Path:
-    path = Path(str(resources.files("flexctrl").joinpath("designs", name)))
-    return path
-
-
-def _resolve_design_path(arg: str | None) -> Path:
-    if arg is None:
-        return _bundled("two_link.toml")
-    p = Path(arg)
-    if not p.exists():
-        bundled = _bundled(arg if arg.endswith(".toml") else arg + ".toml")
-        if bundled.exists():
-            return bundled
-    return p
-
-
 def _source_label(arg: str | None) -> str:
     """The design file as the user named it: their path, or "NAME (bundled)" for a bundled design."""
-    path = _resolve_design_path(arg)
+    path = resolve_design_path(arg)
     if arg is not None and Path(arg).exists():
         return arg
     return f"{path.stem} (bundled)"
@@ -203,7 +188,7 @@ def _load_and_validate(args):
     from .design.loader import load_design
     from .design.validation import validate_design
 
-    design = load_design(_resolve_design_path(args.design), overrides=args.set)
+    design = load_design(resolve_design_path(args.design), overrides=args.set)
     return design, validate_design(design, allow_large=args.allow_large)
 
 
@@ -213,7 +198,7 @@ def _cmd_run(args) -> int:
 
     if args.dry_run:
         return _dry_run(args)
-    design = load_design(_resolve_design_path(args.design), overrides=args.set)
+    design = load_design(resolve_design_path(args.design), overrides=args.set)
     if design.robustness is not None and not args.quiet:
         import dataclasses
 

@@ -25,7 +25,8 @@ from ..maneuver import Maneuver
 from .schema import SCHEMA, Problem, Section, Table, validate
 from .studies import RobustSpec, UncertaintySpec, robust_spec, uncertainty_spec
 
-__all__ = ["Design", "ControllerSpec", "RobustnessSpec", "RobustSpec", "UncertaintySpec", "DesignError", "load_design", "apply_overrides",
+__all__ = ["Design", "ControllerSpec", "RobustnessSpec", "RobustSpec", "UncertaintySpec", "DesignError", "load_design",
+           "resolve_design_path", "apply_overrides",
            "resolved"]
 
 
@@ -350,6 +351,27 @@ def _build(data: dict, source: str, problems: list[Problem]) -> Design | None:
                   truth=models["truth"], controllers=tuple(ctrls), maneuver=maneuver, t_final=t_final,
                   torque_limit=limit, robustness=rob, seed_figures=data.get("seed_figures"), source=source, data=data,
                   robust=robust, uncertainty=unc)
+
+
+def _bundled(name: str) -> Path:
+    from importlib import resources
+
+    return Path(str(resources.files("flexctrl").joinpath("designs", name)))
+
+
+def resolve_design_path(arg: str | os.PathLike | None) -> Path:
+    """The design file ``arg`` names: an existing path, else a bundled design's name (``two_link`` or
+    ``two_link.toml``); None is the bundled two-link design. A name that is neither comes back as the
+    path, for :func:`load_design` to report."""
+    if arg is None:
+        return _bundled("two_link.toml")
+    p = Path(arg)
+    if not p.exists():
+        name = str(arg)
+        bundled = _bundled(name if name.endswith(".toml") else name + ".toml")
+        if bundled.exists():
+            return bundled
+    return p
 
 
 def _read_text(path, source: str) -> str:

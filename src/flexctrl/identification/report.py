@@ -85,10 +85,9 @@ def plot_frf(frf, model_response=None, peaks=None):
 
 
 def _design(design_arg, data_design):
-    from ..cli import _resolve_design_path
-    from ..design.loader import load_design
+    from ..design.loader import load_design, resolve_design_path
 
-    path = _resolve_design_path(design_arg or data_design)
+    path = resolve_design_path(design_arg or data_design)
     design = load_design(path)
     if design.arm is None:
         raise ParameterError(f"{path}: the design has no [arm]")
